@@ -1,0 +1,28 @@
+"""Shared fixtures: where the real Xsens recordings are."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+def takes_dir() -> Path:
+    """The folder of real MVNX takes: ``NAO_IMITATION_TAKES`` or ``../shared/mocap``."""
+    return Path(os.environ.get("NAO_IMITATION_TAKES", PROJECT_ROOT.parent / "shared" / "mocap"))
+
+
+@pytest.fixture(scope="session")
+def real_takes_dir() -> Path:
+    path = takes_dir()
+    if not any(path.glob("*.mvnx")):
+        pytest.fail(f"no real MVNX takes in {path}: set NAO_IMITATION_TAKES to the folder of takes")
+    return path
+
+
+@pytest.fixture(scope="session")
+def real_takes(real_takes_dir: Path) -> list[Path]:
+    return sorted(real_takes_dir.glob("*.mvnx"))
