@@ -2,5 +2,16 @@
 
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.segments import JOINT_NAMES, SEGMENT_NAMES
+from nao_imitation_env.human.source import HumanSource, TakeSource
+from nao_imitation_env.human.take import CalibrationPose, Take, TakeMetadata
 
-__all__ = ["HumanFrame", "JOINT_NAMES", "SEGMENT_NAMES"]
+__all__ = [
+    "CalibrationPose",
+    "HumanFrame",
+    "HumanSource",
+    "JOINT_NAMES",
+    "SEGMENT_NAMES",
+    "Take",
+    "TakeMetadata",
+    "TakeSource",
+]
