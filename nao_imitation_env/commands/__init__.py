@@ -6,4 +6,6 @@ Each module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``main(ar
 #: Subcommand name -> module name in this package, in the order ``--help`` lists them.
 COMMANDS: dict[str, str] = {
     "model": "model",
+    "stream": "stream",
+    "listen": "listen",
 }

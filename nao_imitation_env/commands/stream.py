@@ -1,0 +1,55 @@
+"""``nao-imitate stream FILE --to HOST:PORT``: send an MVNX take as a live MVN network stream."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+HELP = "send an MVNX take over UDP as MVN Analyze's network streamer does (types 02, 20, 24)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="MVNX recording to send")
+    parser.add_argument(
+        "--to", required=True, metavar="HOST:PORT", help="receiver address, e.g. 127.0.0.1:9763"
+    )
+    parser.add_argument(
+        "--speed", type=float, default=1.0, help="playback speed, times real time (default 1)"
+    )
+    parser.add_argument("--loop", action="store_true", help="start again after the last frame")
+    parser.add_argument("--character", type=int, default=0, help="character id (default 0)")
+    parser.add_argument(
+        "--unit",
+        choices=("m", "cm"),
+        default="m",
+        help="position unit on the wire (default m, as MVN sends; cm as the MXTP spec says)",
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    from nao_imitation_env.errors import NaoImitationError
+    from nao_imitation_env.human.mvnx import read_mvnx
+    from nao_imitation_env.human.replayer import MvnReplayer, parse_host_port
+
+    if not (math.isfinite(args.speed) and args.speed > 0.0):
+        raise NaoImitationError(f"--speed {args.speed}: must be a positive number")
+    host, port = parse_host_port(args.to)
+    if not 0 <= args.character <= 255:
+        raise NaoImitationError(f"--character {args.character}: must be 0..255")
+    take = read_mvnx(args.file)
+    loop = " in a loop (Ctrl-C stops)" if args.loop else ""
+    print(
+        f"streaming {args.file}: {take.num_frames} frames at {take.frame_rate:g} Hz x "
+        f"{args.speed:g} to {host}:{port}{loop}",
+        file=sys.stderr,
+        flush=True,
+    )
+    with MvnReplayer(host, port, character_id=args.character, position_unit=args.unit) as replayer:
+        stats = replayer.play(take, speed=args.speed, loop=args.loop)
+    print(
+        f"sent {stats.samples} samples ({stats.datagrams} datagrams, {stats.bytes} bytes) "
+        f"in {stats.duration_s:.2f} s; {stats.late} frames sent late",
+        file=sys.stderr,
+    )
+    return 0
