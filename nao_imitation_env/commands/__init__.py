@@ -6,6 +6,7 @@ Each module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``main(ar
 #: Subcommand name -> module name in this package, in the order ``--help`` lists them.
 COMMANDS: dict[str, str] = {
     "model": "model",
+    "stand": "stand",
     "stream": "stream",
     "listen": "listen",
 }
