@@ -352,7 +352,7 @@ def test_bad_addresses_and_busy_ports_give_clear_errors():
         MvnListener(port=70000)
     with pytest.raises(NaoImitationError, match="cannot resolve host"):
         MvnListener(bind="x" * 64 + ".example")  # a label longer than DNS allows
-    with pytest.raises(NaoImitationError, match="port is not a number"):
+    with pytest.raises(NaoImitationError, match="'http' is not a number"):
         MvnListener(port=0, sender="127.0.0.1:http")
 
 

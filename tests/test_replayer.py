@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 from nao_imitation_env.errors import NaoImitationError
+from nao_imitation_env.human.addresses import parse_host_port
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.listener import MvnListener
 from nao_imitation_env.human.mvnx import read_mvnx
-from nao_imitation_env.human.replayer import MvnReplayer, parse_host_port
+from nao_imitation_env.human.replayer import MvnReplayer
 
 
 def synthetic_frames(n: int, rate_hz: float = 60.0) -> list[HumanFrame]:

@@ -29,8 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from nao_imitation_env.errors import NaoImitationError
+    from nao_imitation_env.human.addresses import parse_host_port
     from nao_imitation_env.human.mvnx import read_mvnx
-    from nao_imitation_env.human.replayer import MvnReplayer, parse_host_port
+    from nao_imitation_env.human.replayer import MvnReplayer
 
     if not (math.isfinite(args.speed) and args.speed > 0.0):
         raise NaoImitationError(f"--speed {args.speed}: must be a positive number")

@@ -31,6 +31,7 @@ import numpy as np
 
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.human import mxtp
+from nao_imitation_env.human.addresses import resolve_ipv4, split_host_port
 from nao_imitation_env.human.frame import HumanFrame
 
 _HALF_RANGE = 1 << 31
@@ -368,16 +369,6 @@ class StreamAssembler:
         return self.latest
 
 
-def _resolve_ipv4(host: str, port: int, what: str) -> tuple[str, int]:
-    if not 0 <= port <= 65535:
-        raise NaoImitationError(f"{what}: port {port} is outside 0..65535")
-    try:
-        info = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
-    except (socket.gaierror, UnicodeError) as exc:
-        raise NaoImitationError(f"{what}: cannot resolve host {host!r}: {exc}") from None
-    return info[0][4][0], port
-
-
 class MvnListener:
     """Receives the MVN stream on UDP in a background thread; newest complete frame wins.
 
@@ -416,7 +407,7 @@ class MvnListener:
         self._sender = self._parse_sender(sender)
         self._on_sample = on_sample
         self._lock = threading.Condition()
-        address = _resolve_ipv4(bind, port, "listen address")
+        address = resolve_ipv4(bind, port, "listen address", min_port=0)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             sock.setsockopt(
@@ -445,15 +436,9 @@ class MvnListener:
             return None
         if isinstance(sender, tuple):
             host, port = sender
-        elif ":" in sender:
-            host, _, port_text = sender.rpartition(":")
-            try:
-                port = int(port_text)
-            except ValueError:
-                raise NaoImitationError(f"sender {sender!r}: port is not a number") from None
         else:
-            host, port = sender, None
-        ip, _ = _resolve_ipv4(host, 0 if port is None else port, "sender")
+            host, port = split_host_port(sender, "sender", port_required=False)
+        ip, _ = resolve_ipv4(host, 1 if port is None else port, "sender")
         return ip, port
 
     @property

@@ -27,38 +27,11 @@ import numpy as np
 
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.human import mxtp
+from nao_imitation_env.human.addresses import parse_host_port, resolve_ipv4
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.segments import NUM_SEGMENTS
 
 _BODY_IDS = np.arange(1, NUM_SEGMENTS + 1)
-
-
-def parse_host_port(text: str, what: str = "--to") -> tuple[str, int]:
-    """Split ``HOST:PORT`` and resolve HOST to an IPv4 address.
-
-    Raises:
-        NaoImitationError: no port, a port that is not 1..65535, or a host that does not resolve.
-    """
-    host, sep, port_text = text.rpartition(":")
-    if not sep or not host or not port_text:
-        raise NaoImitationError(f"{what} {text!r}: expected HOST:PORT, e.g. 127.0.0.1:9763")
-    host = host.strip("[]")
-    try:
-        port = int(port_text)
-    except ValueError:
-        raise NaoImitationError(f"{what} {text!r}: port {port_text!r} is not a number") from None
-    return resolve_target(host, port, what)
-
-
-def resolve_target(host: str, port: int, what: str = "target") -> tuple[str, int]:
-    """(IPv4 address, port) to send to; NaoImitationError if the host or port is bad."""
-    if not 1 <= port <= 65535:
-        raise NaoImitationError(f"{what}: port {port} is outside 1..65535")
-    try:
-        info = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
-    except (socket.gaierror, UnicodeError) as exc:
-        raise NaoImitationError(f"{what}: cannot resolve host {host!r}: {exc}") from None
-    return info[0][4][0], port
 
 
 @dataclass
@@ -118,7 +91,7 @@ class MvnReplayer:
         position_unit: mxtp.PositionUnit = "m",
         legacy_header: bool = False,
     ):
-        self.target = resolve_target(host, port)
+        self.target = resolve_ipv4(host, port, "target")
         self.character_id = character_id
         self.position_unit = position_unit
         self.legacy_header = legacy_header
