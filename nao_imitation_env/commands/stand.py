@@ -8,13 +8,21 @@ import math
 
 HELP = (
     "simulate NAO standing in its `stand` keyframe (MuJoCo) and print what it measured; "
-    "exit status 1 if it fell or did not stand still"
+    "exit status 1 if it fell (without --push: or did not stand still)"
 )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--seconds", type=float, default=10.0, help="simulated time, s (default 10)"
+    )
+    parser.add_argument(
+        "--push",
+        type=float,
+        nargs=2,
+        default=(0.0, 0.0),
+        metavar=("VX", "VY"),
+        help="shove at t = 0: initial horizontal velocity of the robot, m/s (default 0 0)",
     )
     parser.add_argument("--json", action="store_true", help="print the measurements as JSON")
 
@@ -25,7 +33,7 @@ def format_report(r) -> str:
     verdict = (
         f"FELL at {r.fall_time_s:.3f} s: {r.fall_reason}"
         if r.fell
-        else ("stood still" if r.stood_still else "did not stand still")
+        else ("stood still" if r.stood_still else "stayed up but did not stand still")
     )
     fsr = "  ".join(f"{k} {v:5.1f}" for k, v in r.fsr_force_end_n.items())
     return "\n".join(
@@ -54,6 +62,9 @@ def main(args: argparse.Namespace) -> int:
 
     if not (math.isfinite(args.seconds) and 0.0 < args.seconds <= 3600.0):
         raise NaoImitationError(f"--seconds {args.seconds}: must be a number in (0, 3600]")
-    report = simulate_stand(NaoModel.load(), seconds=args.seconds)
+    if not all(math.isfinite(v) and abs(v) <= 10.0 for v in args.push):
+        raise NaoImitationError(f"--push {args.push[0]} {args.push[1]}: must be within +-10 m/s")
+    report = simulate_stand(NaoModel.load(), seconds=args.seconds, push_world_m_s=tuple(args.push))
     print(json.dumps(report.to_dict(), indent=2) if args.json else format_report(report))
-    return 0 if report.stood_still else 1
+    pushed = any(v != 0.0 for v in args.push)
+    return 1 if report.fell or not (pushed or report.stood_still) else 0

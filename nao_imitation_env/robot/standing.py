@@ -86,15 +86,24 @@ def bodies_touching_floor(model: mujoco.MjModel, data: mujoco.MjData) -> set[int
     return touching
 
 
-def simulate_stand(nao: NaoModel, seconds: float = 10.0) -> StandReport:
-    """Hold ``stand`` for ``seconds`` of simulated time and measure; stops early on a fall."""
+def simulate_stand(
+    nao: NaoModel, seconds: float = 10.0, push_world_m_s: tuple[float, float] = (0.0, 0.0)
+) -> StandReport:
+    """Hold ``stand`` for ``seconds`` of simulated time and measure; stops early on a fall.
+
+    ``push_world_m_s`` (vx, vy) is an initial horizontal velocity of the whole robot (world
+    frame, m/s): a shove at t = 0, to see it recover or fall.
+    """
     if not seconds > 0.0 or not math.isfinite(seconds):
         raise ValueError(f"seconds must be a positive number, got {seconds!r}")
+    if len(push_world_m_s) != 2 or not all(math.isfinite(v) for v in push_world_m_s):
+        raise ValueError(f"push_world_m_s must be two finite numbers, got {push_world_m_s!r}")
     m = nao.mj_model
     d = mujoco.MjData(m)
     key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "stand")
     mujoco.mj_resetDataKeyframe(m, d, key)
     d.ctrl[:] = nao.ctrl_from_joints(nao.stand_joints_rad())
+    d.qvel[0:2] = push_world_m_s  # free-joint linear velocity is in the world frame
     mujoco.mj_forward(m, d)
     torso = nao.mj_body_id("torso")
     feet = {nao.mj_body_id(name) for name in FOOT_BODIES.values()}
