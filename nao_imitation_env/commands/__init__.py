@@ -9,4 +9,6 @@ COMMANDS: dict[str, str] = {
     "stand": "stand",
     "stream": "stream",
     "listen": "listen",
+    "info": "info",
+    "synth": "synth",
 }

@@ -146,6 +146,7 @@ class _Reader:
         self.com_width: int | None = None
         self.layout_ready = False
         self.last_frame: tuple[int | None, float | None] = (None, None)
+        self.frame_elements: tuple[str, ...] = ()
 
     def error(self, message: str, frame: int | None = None, time_ms: float | None = None):
         return MvnxError(self.path, message, frame, time_ms)
@@ -309,6 +310,8 @@ class _Reader:
             )
         first = not self.times_ms
         seen = set()
+        if first:
+            self.frame_elements = tuple(_local(child.tag) for child in elem)
         for child in elem:
             name = _local(child.tag)
             spec = _FIELDS.get(name)
@@ -462,6 +465,7 @@ class _Reader:
             comment=self.meta.get("comment", ""),
             recording_date=self.meta.get("recording_date", ""),
             source=str(self.path),
+            frame_elements=self.frame_elements,
         )
         return Take(
             frame_rate=rate,

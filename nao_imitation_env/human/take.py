@@ -44,6 +44,8 @@ class TakeMetadata:
         comment: the file's ``<comment>`` text.
         recording_date: ``<subject recDate>`` as written (locale dependent, so not parsed).
         source: the path the take was read from ("" for takes built in memory).
+        frame_elements: names of the per-frame elements of the file's first motion frame, in
+            file order, including those the reader does not keep (sensor data, ergonomic angles).
     """
 
     mvnx_version: int = 4
@@ -55,6 +57,7 @@ class TakeMetadata:
     comment: str = ""
     recording_date: str = ""
     source: str = ""
+    frame_elements: tuple[str, ...] = ()
 
 
 def _check_shape(name: str, value: np.ndarray | None, shape: tuple[int, ...]) -> None:
