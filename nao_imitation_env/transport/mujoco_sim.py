@@ -1,0 +1,529 @@
+"""The simulated NAO: a :class:`~nao_imitation_env.transport.base.Transport` over MuJoCo.
+
+One control tick of period ``T = 1 / control_rate_hz`` runs ``n = T / dt`` physics steps of the
+model's timestep ``dt`` (2 ms: 10 substeps at 50 Hz, 5 at 100 Hz) with the last command held on
+the position servos (``ctrl``), as NAO's motor boards hold the last DCM/ALMotion target.
+
+What the controller gets (:meth:`MujocoTransport.read_state`) is shaped like NAO's sensors and
+nothing more: the 24 joint encoders (``jointpos`` sensors), the torso IMU (orientation quaternion,
+gyro, accelerometer at the ``imu`` site) and the 8 FSRs (``touch`` sensors, N). With
+:class:`SensorNoise` each reading gets zero-mean Gaussian noise drawn from the transport's
+seeded generator. What the controller must not see (torso height, the true CoM, the contact
+forces, which bodies touch the floor) is in :meth:`MujocoTransport.ground_truth`, for metrics
+only; it is not part of the Transport protocol.
+
+Seeds (``seed`` and ``reset(seed=...)``) randomise, per :class:`Perturbations`, the start pose
+(base position and heading, small joint offsets) and horizontal pushes on the torso, so runs
+with the same seed are identical and runs with different seeds differ.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from nao_imitation_env.control.state import JointCommand, RobotState
+from nao_imitation_env.errors import NaoImitationError
+from nao_imitation_env.robot.constants import (
+    FOOT_BODIES,
+    FSR_NAMES,
+    HAND_SITES,
+    IMU_SITE,
+    JOINT_NAMES,
+    N_JOINTS,
+    SOLE_SITES,
+)
+from nao_imitation_env.robot.model import NaoModel
+
+#: Name of the floor geom in ``models/scene.xml``.
+FLOOR_GEOM = "floor"
+#: Body the free joint moves (the NAOqi Torso frame).
+TORSO_BODY = "torso"
+#: Sole box geoms, one per foot (their corners are what touches the floor).
+SOLE_GEOMS: dict[str, str] = {"left": "l_sole_box", "right": "r_sole_box"}
+#: A foot whose contacts carry less than this normal force (N) does not count for the CoP.
+MIN_COP_FORCE_N = 1e-3
+#: Clearance (m) between the lowest sole corner and the floor after a randomised reset.
+_RESET_CLEARANCE_M = 1e-4
+
+
+class SimCommandError(NaoImitationError, ValueError):
+    """A command the simulator refuses (wrong shape, NaN/Inf, stiffness outside 0..1).
+
+    The refused command is not applied: the servos keep the previous targets."""
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Standard deviations of zero-mean Gaussian noise added to each reading (0 = exact).
+
+    FSR readings stay non-negative (a load cell cannot pull); the quaternion is exact (the real
+    IMU's attitude filter is smooth; its drift is in yaw, which the loop must not rely on).
+    """
+
+    encoder_rad: float = 0.0
+    gyro_rad_s: float = 0.0
+    accel_m_s2: float = 0.0
+    fsr_n: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("encoder_rad", "gyro_rad_s", "accel_m_s2", "fsr_n"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"SensorNoise.{name} must be finite and >= 0, got {value}")
+
+    @property
+    def any(self) -> bool:
+        return any((self.encoder_rad, self.gyro_rad_s, self.accel_m_s2, self.fsr_n))
+
+    @classmethod
+    def small(cls) -> SensorNoise:
+        """Noise of the order of NAO's sensors: 12-bit encoders (~0.1 deg), a few mrad/s of gyro
+        noise, 0.05 m/s^2 accelerometer noise, 0.2 N FSR noise."""
+        return cls(encoder_rad=0.0015, gyro_rad_s=0.005, accel_m_s2=0.05, fsr_n=0.2)
+
+
+@dataclass(frozen=True)
+class Perturbations:
+    """What a seed randomises (all uniform; 0 disables).
+
+    Attributes:
+        base_xy_m: start position of the torso, each of x and y in [-base_xy_m, base_xy_m].
+        base_yaw_rad: start heading in [-base_yaw_rad, base_yaw_rad].
+        joint_offset_rad: each joint's start angle offset from the keyframe, within +-this
+            (the coupled HipYawPitch pair gets one offset); the robot is then lowered or raised
+            so its lowest sole corner rests on the floor.
+        push_force_n: magnitude of horizontal pushes on the torso (random direction), N.
+        push_duration_s: how long each push lasts, s (rounded up to whole control ticks).
+        push_interval_s: (min, max) time between the end of one push and the next, s.
+    """
+
+    base_xy_m: float = 0.0
+    base_yaw_rad: float = 0.0
+    joint_offset_rad: float = 0.0
+    push_force_n: float = 0.0
+    push_duration_s: float = 0.1
+    push_interval_s: tuple[float, float] = (2.0, 4.0)
+
+    def __post_init__(self) -> None:
+        for name in ("base_xy_m", "base_yaw_rad", "joint_offset_rad", "push_force_n"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"Perturbations.{name} must be finite and >= 0, got {value}")
+        lo, hi = self.push_interval_s
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
+            raise ValueError(f"Perturbations.push_interval_s must be 0 < min <= max, got {lo, hi}")
+        if not (math.isfinite(self.push_duration_s) and self.push_duration_s > 0.0):
+            raise ValueError(f"Perturbations.push_duration_s must be > 0: {self.push_duration_s}")
+
+    @classmethod
+    def evaluation(cls) -> Perturbations:
+        """The evaluation defaults: a few mm and degrees of start offset, gentle 3 N pushes
+        (~6% of the robot's weight) for 0.1 s every 2 to 4 s."""
+        return cls(
+            base_xy_m=0.01,
+            base_yaw_rad=math.radians(10.0),
+            joint_offset_rad=math.radians(1.0),
+            push_force_n=3.0,
+        )
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """What the simulator knows and the robot would not: for metrics, never for the controller.
+
+    Attributes:
+        time_s: simulation time, s.
+        torso_pos_world_m: (3,) torso origin, world.
+        torso_tilt_rad: angle between the torso z axis and the world vertical.
+        com_world_m: (3,) centre of mass of the whole robot, world.
+        q_rad: (24,) true joint angles (no encoder noise), JOINT_NAMES order.
+        hand_world_m: (2, 3) ``l_hand``, ``r_hand`` sites, world.
+        sole_world_m: (2, 3) ``l_sole``, ``r_sole`` sites (ankle moved to the sole plane), world.
+        foot_pose_world: (2, 3) planar poses (x_m, y_m, yaw_rad) of the left and right ankle
+            frames, world: what :meth:`SupportPolygon.from_feet` takes.
+        foot_force_n: (2,) total normal force from the floor on the left and right sole, N.
+        cop_world_m: (2,) centre of pressure of the floor's normal forces on the soles, world,
+            ``sum_k f_k p_k / sum_k f_k`` over sole contacts; NaN when no sole carries any load.
+        floor_contact_bodies: names of bodies other than the feet that touch the floor.
+    """
+
+    time_s: float
+    torso_pos_world_m: np.ndarray
+    torso_tilt_rad: float
+    com_world_m: np.ndarray
+    q_rad: np.ndarray
+    hand_world_m: np.ndarray
+    sole_world_m: np.ndarray
+    foot_pose_world: np.ndarray
+    foot_force_n: np.ndarray
+    cop_world_m: np.ndarray
+    floor_contact_bodies: tuple[str, ...] = field(default=())
+
+    @property
+    def torso_height_m(self) -> float:
+        """Height of the torso origin above the floor, m (0.333 standing)."""
+        return float(self.torso_pos_world_m[2])
+
+    @property
+    def non_foot_contact(self) -> bool:
+        """True when any body other than the two feet touches the floor."""
+        return bool(self.floor_contact_bodies)
+
+    @property
+    def feet_loaded(self) -> tuple[bool, bool]:
+        """(left, right): whether each sole carries at least MIN_COP_FORCE_N."""
+        return bool(self.foot_force_n[0] >= MIN_COP_FORCE_N), bool(
+            self.foot_force_n[1] >= MIN_COP_FORCE_N
+        )
+
+
+def _sensor_adr(model: mujoco.MjModel, name: str, dim: int) -> int:
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
+    if sid < 0 or model.sensor_dim[sid] != dim:
+        raise NaoImitationError(f"the MuJoCo model has no {dim}-D sensor {name!r}")
+    return int(model.sensor_adr[sid])
+
+
+def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
+    oid = mujoco.mj_name2id(model, kind, name)
+    if oid < 0:
+        raise NaoImitationError(f"the MuJoCo model has no {kind.name[6:].lower()} {name!r}")
+    return oid
+
+
+class MujocoTransport:
+    """NAO in MuJoCo at a fixed control rate (see the module docstring).
+
+    Args:
+        nao: the loaded :class:`NaoModel`, a path to a scene MJCF, or None for ``models/scene.xml``.
+            The transport simulates its own copy of the MuJoCo model (stiffness changes edit it).
+        control_rate_hz: control ticks per second; the model's timestep must divide the period.
+        seed: seed of the generator behind start offsets, pushes and sensor noise.
+        perturbations: what the seed randomises (default: nothing).
+        noise: sensor noise (default: none).
+        joint_velocities: also report joint velocities in ``RobotState.dq_rad_s`` (NAO does not
+            measure them; default False, like the robot).
+
+    Loop::
+
+        state = sim.reset()
+        while ...:
+            sim.send(command)            # targets held for one tick
+            sim.wait_next_tick()         # n physics steps
+            state = sim.read_state()
+    """
+
+    def __init__(
+        self,
+        nao: NaoModel | str | Path | None = None,
+        control_rate_hz: float = 50.0,
+        seed: int | None = None,
+        perturbations: Perturbations | None = None,
+        noise: SensorNoise | None = None,
+        joint_velocities: bool = False,
+    ) -> None:
+        if nao is None:
+            nao = NaoModel.load()
+        elif isinstance(nao, (str, Path)):
+            nao = NaoModel.load(scene_xml=Path(nao))
+        self.nao = nao
+        self.model: mujoco.MjModel = copy.copy(nao.mj_model)
+        self.data = mujoco.MjData(self.model)
+        if not (math.isfinite(control_rate_hz) and control_rate_hz > 0.0):
+            raise ValueError(f"control_rate_hz must be > 0, got {control_rate_hz}")
+        dt = float(self.model.opt.timestep)
+        substeps = round(1.0 / (control_rate_hz * dt))
+        if substeps < 1 or abs(substeps * dt * control_rate_hz - 1.0) > 1e-9:
+            raise ValueError(
+                f"the model timestep {dt} s does not divide the control period "
+                f"1/{control_rate_hz} s"
+            )
+        self.substeps = substeps
+        self.control_period_s = substeps * dt
+        self.perturbations = perturbations or Perturbations()
+        self.noise = noise or SensorNoise()
+        self.joint_velocities = bool(joint_velocities)
+        self._rng = np.random.default_rng(seed)
+        self._closed = False
+        self._index_model()
+        self._kp = self.model.actuator_gainprm[:, 0].copy()
+        self._stiffness = 1.0
+        self._push_end_s = -math.inf
+        self._next_push_s = math.inf
+        self._stale = True  # derived quantities (sensors, contacts) not computed for qpos
+        self.reset()
+
+    # -- set-up ------------------------------------------------------------------------------
+    def _index_model(self) -> None:
+        m = self.model
+        obj = mujoco.mjtObj
+        self._jointpos_adr = np.array(
+            [_sensor_adr(m, f"jointpos_{name}", 1) for name in JOINT_NAMES], dtype=int
+        )
+        gyro = _sensor_adr(m, "imu_gyro", 3)
+        accel = _sensor_adr(m, "imu_accel", 3)
+        quat = _sensor_adr(m, "imu_quat", 4)
+        self._gyro = slice(gyro, gyro + 3)
+        self._accel = slice(accel, accel + 3)
+        self._quat = slice(quat, quat + 4)
+        self._fsr_adr = {
+            side: np.array([_sensor_adr(m, name, 1) for name in names], dtype=int)
+            for side, names in FSR_NAMES.items()
+        }
+        _id(m, obj.mjOBJ_SITE, IMU_SITE)
+        self._torso_body = _id(m, obj.mjOBJ_BODY, TORSO_BODY)
+        self._floor_geom = _id(m, obj.mjOBJ_GEOM, FLOOR_GEOM)
+        self._hand_sites = np.array(
+            [_id(m, obj.mjOBJ_SITE, HAND_SITES[s]) for s in ("left", "right")], dtype=int
+        )
+        self._sole_sites = np.array(
+            [_id(m, obj.mjOBJ_SITE, SOLE_SITES[s]) for s in ("left", "right")], dtype=int
+        )
+        self._foot_bodies = np.array(
+            [_id(m, obj.mjOBJ_BODY, FOOT_BODIES[s]) for s in ("left", "right")], dtype=int
+        )
+        self._sole_geoms = [_id(m, obj.mjOBJ_GEOM, SOLE_GEOMS[s]) for s in ("left", "right")]
+        self._qpos_idx = np.asarray(self.nao.mj_qpos_idx)
+        self._qvel_idx = np.asarray(self.nao.mj_qvel_idx)
+        self._ctrl_idx = np.asarray(self.nao.ctrl_joint_idx)
+        self._hyp = (JOINT_NAMES.index("LHipYawPitch"), JOINT_NAMES.index("RHipYawPitch"))
+        self._force6 = np.zeros(6)
+
+    # -- Transport protocol --------------------------------------------------------------------
+    def reset(self, qpos_keyframe: str = "stand", seed: int | None = None) -> RobotState:
+        """Put the robot in a keyframe (``stand``) with the seeded start offsets, at rest, time 0.
+
+        ``seed`` re-seeds the generator (as Gymnasium's ``reset(seed=...)``); None continues the
+        current stream. The servos are set to hold the start pose. Returns the first state.
+        """
+        self._check_open()
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        m, d = self.model, self.data
+        key = _id(m, mujoco.mjtObj.mjOBJ_KEY, qpos_keyframe)
+        mujoco.mj_resetDataKeyframe(m, d, key)
+        self._apply_start_offsets()
+        joints = d.qpos[self._qpos_idx]
+        d.ctrl[:] = joints[self._ctrl_idx]
+        self.set_stiffness(1.0)
+        p = self.perturbations
+        self._push_end_s = -math.inf
+        self._next_push_s = self._draw_push_interval() if p.push_force_n > 0.0 else math.inf
+        d.xfrc_applied[:] = 0.0
+        self._stale = True
+        return self.read_state()
+
+    def read_state(self) -> RobotState:
+        """Encoders (24,), IMU quaternion/gyro/accelerometer, 8 FSRs, at the current tick."""
+        self._check_open()
+        self._forward()
+        s = self.data.sensordata
+        q = s[self._jointpos_adr]
+        gyro = s[self._gyro].copy()
+        accel = s[self._accel].copy()
+        fsr_l = s[self._fsr_adr["left"]]
+        fsr_r = s[self._fsr_adr["right"]]
+        n = self.noise
+        if n.any:
+            rng = self._rng
+            if n.encoder_rad:
+                q += rng.normal(0.0, n.encoder_rad, N_JOINTS)
+            if n.gyro_rad_s:
+                gyro += rng.normal(0.0, n.gyro_rad_s, 3)
+            if n.accel_m_s2:
+                accel += rng.normal(0.0, n.accel_m_s2, 3)
+            if n.fsr_n:
+                fsr_l = np.maximum(fsr_l + rng.normal(0.0, n.fsr_n, 4), 0.0)
+                fsr_r = np.maximum(fsr_r + rng.normal(0.0, n.fsr_n, 4), 0.0)
+        dq = self.data.qvel[self._qvel_idx] if self.joint_velocities else None
+        return RobotState(
+            time_s=float(self.data.time),
+            q_rad=q,
+            torso_quat_wxyz=s[self._quat].copy(),
+            gyro_torso_rad_s=gyro,
+            accel_torso_m_s2=accel,
+            fsr_left_n=fsr_l,
+            fsr_right_n=fsr_r,
+            dq_rad_s=dq,
+        )
+
+    def send(self, command: JointCommand) -> None:
+        """Hold ``command.q_cmd_rad`` on the servos until the next :meth:`send`.
+
+        The right HipYawPitch has no servo (it follows the left one, as on NAO), so its entry is
+        ignored. Raises :class:`SimCommandError` and applies nothing if the targets are not 24
+        finite numbers or the stiffness is not in 0..1.
+        """
+        self._check_open()
+        q = np.asarray(command.q_cmd_rad, dtype=float)
+        if q.shape != (N_JOINTS,):
+            raise SimCommandError(f"q_cmd_rad must have shape ({N_JOINTS},), got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            bad = [JOINT_NAMES[i] for i in np.flatnonzero(~np.isfinite(q))]
+            raise SimCommandError(f"q_cmd_rad is not finite for {', '.join(bad)}")
+        stiffness = float(command.stiffness)
+        if not (0.0 <= stiffness <= 1.0):
+            raise SimCommandError(f"stiffness must be in [0, 1], got {command.stiffness}")
+        if stiffness != self._stiffness:
+            self.set_stiffness(stiffness)
+        self.data.ctrl[:] = q[self._ctrl_idx]
+
+    def wait_next_tick(self) -> float:
+        """Advance the physics by one control period (``substeps`` steps); return the new time."""
+        self._check_open()
+        d = self.data
+        self._update_push()
+        mujoco.mj_step(self.model, d, nstep=self.substeps)
+        self._stale = True
+        return float(d.time)
+
+    def close(self) -> None:
+        """End the simulation; further calls raise RuntimeError."""
+        self._closed = True
+
+    # -- simulator-only ------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        """Simulation time, s."""
+        return float(self.data.time)
+
+    def set_stiffness(self, stiffness: float) -> None:
+        """Scale every servo's gain by ``stiffness`` (0..1), as NAOqi's joint stiffness does."""
+        s = float(stiffness)
+        self.model.actuator_gainprm[:, 0] = self._kp * s
+        self.model.actuator_biasprm[:, 1] = -self._kp * s
+        self._stiffness = s
+
+    def apply_force(self, force_world_n: np.ndarray, body: str = TORSO_BODY) -> None:
+        """Apply a constant external force (3,) N at a body's CoM until changed (zeros to clear).
+
+        For tests and scripted pushes; the seeded pushes of :class:`Perturbations` use the same
+        mechanism on the torso."""
+        bid = _id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)
+        self.data.xfrc_applied[bid, :3] = np.asarray(force_world_n, dtype=float)
+
+    def ground_truth(self) -> GroundTruth:
+        """The true state at the current tick (see :class:`GroundTruth`): metrics only."""
+        self._check_open()
+        self._forward()
+        m, d = self.model, self.data
+        torso_rot = d.xmat[self._torso_body]
+        tilt = math.acos(min(1.0, max(-1.0, float(torso_rot[8]))))
+        foot_pose = np.empty((2, 3))
+        for k, bid in enumerate(self._foot_bodies):
+            rot = d.xmat[bid]
+            foot_pose[k, 0:2] = d.xpos[bid, 0:2]
+            foot_pose[k, 2] = math.atan2(float(rot[3]), float(rot[0]))
+        force = np.zeros(2)
+        moment = np.zeros((2, 2))
+        others: list[str] = []
+        floor = self._floor_geom
+        sole_l, sole_r = self._sole_geoms
+        for i in range(d.ncon):
+            contact = d.contact[i]
+            g1, g2 = int(contact.geom1), int(contact.geom2)
+            if g1 != floor and g2 != floor:
+                continue
+            other = g2 if g1 == floor else g1
+            if other == sole_l or other == sole_r:
+                mujoco.mj_contactForce(m, d, i, self._force6)
+                # Normal force along the contact frame's first axis (the floor normal, +z).
+                fn = max(0.0, float(self._force6[0]))
+                k = 0 if other == sole_l else 1
+                force[k] += fn
+                moment[k] += fn * contact.pos[0:2]
+            else:
+                body = int(m.geom_bodyid[other])
+                if body not in self._foot_bodies:
+                    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body)
+                    if name not in others:
+                        others.append(name)
+        total = float(force.sum())
+        if total >= MIN_COP_FORCE_N:
+            cop = moment.sum(axis=0) / total
+        else:
+            cop = np.full(2, np.nan)
+        return GroundTruth(
+            time_s=float(d.time),
+            torso_pos_world_m=d.xpos[self._torso_body].copy(),
+            torso_tilt_rad=tilt,
+            com_world_m=d.subtree_com[self._torso_body].copy(),
+            q_rad=d.qpos[self._qpos_idx],
+            hand_world_m=d.site_xpos[self._hand_sites],
+            sole_world_m=d.site_xpos[self._sole_sites],
+            foot_pose_world=foot_pose,
+            foot_force_n=force,
+            cop_world_m=cop,
+            floor_contact_bodies=tuple(others),
+        )
+
+    # -- internals -----------------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("MujocoTransport is closed")
+
+    def _forward(self) -> None:
+        # mj_step leaves sensors and contacts from before its last integration; recompute them
+        # once per tick so readings, ground truth and qpos agree.
+        if self._stale:
+            mujoco.mj_forward(self.model, self.data)
+            self._stale = False
+
+    def _apply_start_offsets(self) -> None:
+        p, m, d, rng = self.perturbations, self.model, self.data, self._rng
+        if p.base_xy_m > 0.0:
+            d.qpos[0:2] += rng.uniform(-p.base_xy_m, p.base_xy_m, 2)
+        if p.base_yaw_rad > 0.0:
+            yaw = rng.uniform(-p.base_yaw_rad, p.base_yaw_rad)
+            turn = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+            quat = np.empty(4)
+            mujoco.mju_mulQuat(quat, turn, d.qpos[3:7])
+            d.qpos[3:7] = quat
+        if p.joint_offset_rad > 0.0:
+            offset = rng.uniform(-p.joint_offset_rad, p.joint_offset_rad, N_JOINTS)
+            offset[self._hyp[1]] = offset[self._hyp[0]]
+            lo = m.jnt_range[:, 0]
+            hi = m.jnt_range[:, 1]
+            jids = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
+            q = d.qpos[self._qpos_idx] + offset
+            d.qpos[self._qpos_idx] = np.clip(q, lo[jids], hi[jids])
+        if p.base_xy_m > 0.0 or p.base_yaw_rad > 0.0 or p.joint_offset_rad > 0.0:
+            # Rest the lowest sole corner on the floor so the start neither drops nor penetrates.
+            mujoco.mj_kinematics(m, d)
+            lowest = min(self._lowest_corner_z(g) for g in self._sole_geoms)
+            d.qpos[2] += _RESET_CLEARANCE_M - lowest
+
+    def _lowest_corner_z(self, geom: int) -> float:
+        d = self.data
+        half = self.model.geom_size[geom]
+        rot = d.geom_xmat[geom].reshape(3, 3)
+        # z of the 8 corners: centre z + sum_j +-half_j * R[2, j]; the lowest takes every minus.
+        return float(d.geom_xpos[geom, 2] - np.abs(rot[2]) @ half)
+
+    def _draw_push_interval(self) -> float:
+        lo, hi = self.perturbations.push_interval_s
+        return float(self.data.time) + float(self._rng.uniform(lo, hi))
+
+    def _update_push(self) -> None:
+        p = self.perturbations
+        if p.push_force_n <= 0.0:
+            return
+        t = float(self.data.time) + 1e-9
+        xfrc = self.data.xfrc_applied[self._torso_body]
+        if self._push_end_s != -math.inf and t >= self._push_end_s:
+            xfrc[:3] = 0.0
+            self._push_end_s = -math.inf
+            self._next_push_s = self._draw_push_interval()
+        if t >= self._next_push_s:
+            angle = self._rng.uniform(-math.pi, math.pi)
+            xfrc[0] = p.push_force_n * math.cos(angle)
+            xfrc[1] = p.push_force_n * math.sin(angle)
+            xfrc[2] = 0.0
+            self._push_end_s = float(self.data.time) + p.push_duration_s
+            self._next_push_s = math.inf
