@@ -94,3 +94,17 @@ def test_a_fall_comes_to_rest_without_blowing_up(nao):
     assert d.xpos[nao.mj_body_id("torso")][2] < 0.20
     others = bodies_touching_floor(m, d) - {nao.mj_body_id(b) for b in c.FOOT_BODIES.values()}
     assert others, "after a fall, bodies other than the feet lie on the floor"
+
+
+def test_right_hip_yaw_pitch_follows_the_left_servo(nao):
+    """One actuator drives both HipYawPitch joints through the equality constraint."""
+    m, d = start(nao, np.random.default_rng(0), joint_offset_rad=0.0, qvel_scale=0.0)
+    target = nao.stand_joints_rad()
+    left, right = (c.JOINT_NAMES.index(n) for n in c.HIP_YAW_PITCH_PAIR)
+    target[left] = target[right] = -0.15
+    d.ctrl[:] = nao.ctrl_from_joints(target)
+    for _ in range(int(1.5 / m.opt.timestep)):
+        mujoco.mj_step(m, d)
+    q = d.qpos[nao.mj_qpos_idx]
+    assert q[left] == pytest.approx(-0.15, abs=0.02)
+    assert q[right] == pytest.approx(q[left], abs=1e-3)
