@@ -147,6 +147,8 @@ class GroundTruth:
         sole_world_m: (2, 3) ``l_sole``, ``r_sole`` sites (ankle moved to the sole plane), world.
         foot_pose_world: (2, 3) planar poses (x_m, y_m, yaw_rad) of the left and right ankle
             frames, world: what :meth:`SupportPolygon.from_feet` takes.
+        sole_corners_world_m: (2, 4, 2) the four bottom corners of each sole box (left, right)
+            projected on the floor, world: the support polygon of the loaded feet is their hull.
         foot_force_n: (2,) total normal force from the floor on the left and right sole, N.
         cop_world_m: (2,) centre of pressure of the floor's normal forces on the soles, world,
             ``sum_k f_k p_k / sum_k f_k`` over sole contacts; NaN when no sole carries any load.
@@ -161,6 +163,7 @@ class GroundTruth:
     hand_world_m: np.ndarray
     sole_world_m: np.ndarray
     foot_pose_world: np.ndarray
+    sole_corners_world_m: np.ndarray
     foot_force_n: np.ndarray
     cop_world_m: np.ndarray
     floor_contact_bodies: tuple[str, ...] = field(default=())
@@ -294,6 +297,10 @@ class MujocoTransport:
         self._ctrl_idx = np.asarray(self.nao.ctrl_joint_idx)
         self._hyp = (JOINT_NAMES.index("LHipYawPitch"), JOINT_NAMES.index("RHipYawPitch"))
         self._force6 = np.zeros(6)
+        #: Signs of the bottom-face corners of a box, counter-clockwise seen from above.
+        self._corner_signs = np.array(
+            [[-1.0, -1.0, -1.0], [1.0, -1.0, -1.0], [1.0, 1.0, -1.0], [-1.0, 1.0, -1.0]]
+        )
 
     # -- Transport protocol --------------------------------------------------------------------
     def reset(self, qpos_keyframe: str = "stand", seed: int | None = None) -> RobotState:
@@ -416,10 +423,16 @@ class MujocoTransport:
         torso_rot = d.xmat[self._torso_body]
         tilt = math.acos(min(1.0, max(-1.0, float(torso_rot[8]))))
         foot_pose = np.empty((2, 3))
+        corners = np.empty((2, 4, 2))
         for k, bid in enumerate(self._foot_bodies):
             rot = d.xmat[bid]
             foot_pose[k, 0:2] = d.xpos[bid, 0:2]
             foot_pose[k, 2] = math.atan2(float(rot[3]), float(rot[0]))
+            geom = self._sole_geoms[k]
+            rot_geom = d.geom_xmat[geom].reshape(3, 3)
+            # corner = centre + R (s * half), bottom face (s_z = -1), projected on the floor.
+            local = self._corner_signs * m.geom_size[geom]
+            corners[k] = (d.geom_xpos[geom] + local @ rot_geom.T)[:, 0:2]
         force = np.zeros(2)
         moment = np.zeros((2, 2))
         others: list[str] = []
@@ -458,6 +471,7 @@ class MujocoTransport:
             hand_world_m=d.site_xpos[self._hand_sites],
             sole_world_m=d.site_xpos[self._sole_sites],
             foot_pose_world=foot_pose,
+            sole_corners_world_m=corners,
             foot_force_n=force,
             cop_world_m=cop,
             floor_contact_bodies=tuple(others),
