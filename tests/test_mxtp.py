@@ -296,15 +296,22 @@ def decode_or_mxtp_error(data: bytes) -> None:
         assert d.header.payload_size == len(data) - 24
 
 
+@pytest.mark.filterwarnings("error")  # a warning escaping the decoder counts as a failure
 @settings(max_examples=400, suppress_health_check=[HealthCheck.too_slow])
 @given(st.binary(max_size=200) | st.binary(min_size=24, max_size=24).map(lambda b: b"MXTP02" + b))
 def test_fuzz_random_bytes_raise_only_mxtp_error(data):
     decode_or_mxtp_error(data)
 
 
+#: quiet NaN, +-Inf, a signalling NaN (0x7F800001), a float32 denormal
+FLOAT_SPECIALS = [struct.pack(">f", v) for v in (math.nan, math.inf, -math.inf)] + [
+    bytes.fromhex("7f800001"),
+    bytes.fromhex("00000001"),
+]
 mutation = st.tuples(st.integers(0, 10_000), st.integers(0, 255), st.sampled_from("sxtie"))
 
 
+@pytest.mark.filterwarnings("error")
 @settings(max_examples=600, suppress_health_check=[HealthCheck.too_slow])
 @given(base=st.sampled_from(VALID), mutations=st.lists(mutation, min_size=1, max_size=6))
 def test_fuzz_mutated_valid_datagrams_raise_only_mxtp_error(base, mutations):
@@ -321,5 +328,5 @@ def test_fuzz_mutated_valid_datagrams_raise_only_mxtp_error(base, mutations):
             data[i:i] = bytes([value])
         elif kind == "e":  # float specials into a 4-byte word
             word = (i // 4) * 4
-            data[word : word + 4] = struct.pack(">f", [math.nan, math.inf, -math.inf][value % 3])
+            data[word : word + 4] = FLOAT_SPECIALS[value % len(FLOAT_SPECIALS)]
     decode_or_mxtp_error(bytes(data))

@@ -61,16 +61,9 @@ POINTS_PER_SEGMENT = 256
 PositionUnit = Literal["m", "cm"]
 _METRES_PER_UNIT = {"m": 1.0, "cm": 0.01}
 
-# Item layouts (big-endian), one numpy structured dtype per message type.
-_POSE_EULER_ITEM = np.dtype([("id", ">i4"), ("pos", ">f4", (3,)), ("rot", ">f4", (3,))])
+# Item layouts of the types this module encodes (big-endian).
 _POSE_QUAT_ITEM = np.dtype([("id", ">i4"), ("pos", ">f4", (3,)), ("quat", ">f4", (4,))])
 _JOINT_ITEM = np.dtype([("parent", ">i4"), ("child", ">i4"), ("rot", ">f4", (3,))])
-_LINEAR_ITEM = np.dtype(
-    [("id", ">i4"), ("pos", ">f4", (3,)), ("vel", ">f4", (3,)), ("acc", ">f4", (3,))]
-)
-_ANGULAR_ITEM = np.dtype(
-    [("id", ">i4"), ("quat", ">f4", (4,)), ("vel", ">f4", (3,)), ("acc", ">f4", (3,))]
-)
 _COM_SIZES = (12, 36)  # position only, or position, velocity, acceleration
 _TIME_CODE_TEXT = re.compile(rb"(\d{2}):(\d{2}):(\d{2})\.(\d{3})")
 _TIME_CODE_SIZE = 12
@@ -155,7 +148,7 @@ class Header:
         digits = tag[4:6]
         if not (48 <= digits[0] <= 57 and 48 <= digits[1] <= 57):
             raise MxtpError(f"message type {bytes(digits)!r} is not two ASCII digits", 4)
-        legacy = bytes(data[17:HEADER_SIZE]) == bytes(7)
+        legacy = not (bodies or props or fingers or reserved or payload)
         if not legacy and payload != size - HEADER_SIZE:
             raise MxtpError(
                 f"payload size field says {payload} bytes, datagram carries {size - HEADER_SIZE}",
@@ -330,53 +323,62 @@ def _metres_per(unit: str) -> float:
         raise ValueError(f"position unit must be 'm' or 'cm', got {unit!r}") from None
 
 
-def _items(data, header: Header, item: np.dtype) -> np.ndarray:
-    """The payload as ``header.item_count`` structured items, length checked."""
+def _items(data, header: Header, ids: int, floats: int) -> tuple[np.ndarray, np.ndarray]:
+    """The payload as ``header.item_count`` items of ``ids`` int32 then ``floats`` float32 words.
+
+    Returns (N, ids) int64 and (N, floats) float64 arrays, after checking the payload length
+    against the item count and that every float is finite.
+    """
+    words = ids + floats
+    size = 4 * words
+    count = header.item_count
     have = len(data) - HEADER_SIZE
-    need = header.item_count * item.itemsize
+    need = count * size
     if have < need:
-        whole = have // item.itemsize
+        whole = have // size
         raise MxtpError(
-            f"type {header.message_type:02d} with {header.item_count} items of {item.itemsize} "
-            f"bytes needs {need} payload bytes, has {have}: item {whole} is truncated",
-            HEADER_SIZE + whole * item.itemsize,
+            f"type {header.message_type:02d} with {count} items of {size} bytes needs {need} "
+            f"payload bytes, has {have}: item {whole} is truncated",
+            HEADER_SIZE + whole * size,
         )
     if have > need:
         raise MxtpError(
-            f"type {header.message_type:02d}: {have - need} bytes after the last of "
-            f"{header.item_count} items (item count inconsistent with length)",
+            f"type {header.message_type:02d}: {have - need} bytes after the last of {count} "
+            "items (item count inconsistent with length)",
             HEADER_SIZE + need,
         )
-    return np.frombuffer(data, dtype=item, count=header.item_count, offset=HEADER_SIZE)
+    as_int = np.frombuffer(data, ">i4", count * words, HEADER_SIZE).reshape(count, words)
+    as_float = np.frombuffer(data, ">f4", count * words, HEADER_SIZE).reshape(count, words)
+    values = as_float[:, ids:]
+    finite = np.isfinite(values)  # before casting: a signalling NaN would warn in the cast
+    if not finite.all():
+        row, col = (int(k) for k in np.argwhere(~finite)[0])
+        raise MxtpError(
+            f"non-finite float {float(values[row, col])} in item {row}",
+            HEADER_SIZE + row * size + 4 * (ids + col),
+        )
+    return as_int[:, :ids].astype(np.int64), values.astype(float)
 
 
-def _check_finite(items: np.ndarray, field: str) -> None:
-    values = items[field]
-    bad = ~np.isfinite(values)
-    if bad.any():
-        flat = int(np.flatnonzero(bad.reshape(len(items), -1))[0])
-        width = values[0].size
-        row, col = divmod(flat, width)
-        offset = HEADER_SIZE + row * items.dtype.itemsize + items.dtype.fields[field][1] + 4 * col
-        raise MxtpError(f"non-finite float {float(values.reshape(-1)[flat])} in item {row}", offset)
-
-
-def _check_segments(items: np.ndarray, field: str, header: Header, per_point: bool) -> np.ndarray:
-    """Segment ids of ``field`` (point ids // 256 if ``per_point``), range checked."""
-    raw = items[field].astype(np.int64)
+def _segment_ids(raw: np.ndarray, header: Header, item_size: int, per_point: bool) -> np.ndarray:
+    """(N, k) segment ids from ids (or from point ids // 256 if ``per_point``), range checked."""
+    if raw.size == 0:
+        return raw
     if per_point:
-        bad = raw < 0
-        if bad.any():
-            row = int(np.flatnonzero(bad)[0])
-            offset = HEADER_SIZE + row * items.dtype.itemsize + items.dtype.fields[field][1]
-            raise MxtpError(f"negative point id {int(raw[row])} in item {row}", offset)
+        if raw.min() < 0:
+            row, col = (int(k) for k in np.argwhere(raw < 0)[0])
+            raise MxtpError(
+                f"negative point id {raw[row, col]} in item {row}",
+                HEADER_SIZE + row * item_size + 4 * col,
+            )
         raw = raw // POINTS_PER_SEGMENT
     limit = header.segment_limit
-    bad = (raw < 1) | (raw > limit)
-    if bad.any():
-        row = int(np.flatnonzero(bad)[0])
-        offset = HEADER_SIZE + row * items.dtype.itemsize + items.dtype.fields[field][1]
-        raise MxtpError(f"segment id {int(raw[row])} in item {row} is outside 1..{limit}", offset)
+    if raw.min() < 1 or raw.max() > limit:
+        row, col = (int(k) for k in np.argwhere((raw < 1) | (raw > limit))[0])
+        raise MxtpError(
+            f"segment id {raw[row, col]} in item {row} is outside 1..{limit}",
+            HEADER_SIZE + row * item_size + 4 * col,
+        )
     return raw
 
 
@@ -439,51 +441,28 @@ def decode(
     header = Header.unpack(data)
     kind = header.message_type
     message: Message
-    if kind == POSE_QUATERNION:
-        items = _items(data, header, _POSE_QUAT_ITEM)
-        ids = _check_segments(items, "id", header, per_point=False)
-        _check_finite(items, "pos")
-        _check_finite(items, "quat")
-        message = PoseQuaternion(
-            ids, items["pos"].astype(float) * scale, items["quat"].astype(float)
-        )
-    elif kind == JOINT_ANGLES:
-        items = _items(data, header, _JOINT_ITEM)
-        _check_segments(items, "parent", header, per_point=True)
-        _check_segments(items, "child", header, per_point=True)
-        _check_finite(items, "rot")
-        message = JointAngles(
-            items["parent"].astype(np.int64),
-            items["child"].astype(np.int64),
-            items["rot"].astype(float),
-        )
+    if kind == POSE_QUATERNION:  # id, position (3), quaternion (4)
+        ids, f = _items(data, header, 1, 7)
+        segments = _segment_ids(ids, header, 32, per_point=False)[:, 0]
+        message = PoseQuaternion(segments, f[:, 0:3] * scale, f[:, 3:7])
+    elif kind == JOINT_ANGLES:  # parent point id, child point id, ZXY angles (3)
+        ids, f = _items(data, header, 2, 3)
+        _segment_ids(ids, header, 20, per_point=True)
+        message = JointAngles(ids[:, 0], ids[:, 1], f)
     elif kind == CENTER_OF_MASS:
         message = _decode_com(data, header, scale)
-    elif kind == POSE_EULER:
-        items = _items(data, header, _POSE_EULER_ITEM)
-        ids = _check_segments(items, "id", header, per_point=False)
-        _check_finite(items, "pos")
-        _check_finite(items, "rot")
-        euler_scale = _metres_per(euler_position_unit)
-        message = PoseEuler(
-            ids, items["pos"].astype(float) * euler_scale, items["rot"].astype(float)
-        )
-    elif kind == LINEAR_KINEMATICS:
-        items = _items(data, header, _LINEAR_ITEM)
-        ids = _check_segments(items, "id", header, per_point=False)
-        for name in ("pos", "vel", "acc"):
-            _check_finite(items, name)
-        message = LinearKinematics(
-            ids, *(items[name].astype(float) * scale for name in ("pos", "vel", "acc"))
-        )
-    elif kind == ANGULAR_KINEMATICS:
-        items = _items(data, header, _ANGULAR_ITEM)
-        ids = _check_segments(items, "id", header, per_point=False)
-        for name in ("quat", "vel", "acc"):
-            _check_finite(items, name)
-        message = AngularKinematics(
-            ids, *(items[name].astype(float) for name in ("quat", "vel", "acc"))
-        )
+    elif kind == POSE_EULER:  # id, position (3), rotation (3)
+        ids, f = _items(data, header, 1, 6)
+        segments = _segment_ids(ids, header, 28, per_point=False)[:, 0]
+        message = PoseEuler(segments, f[:, 0:3] * _metres_per(euler_position_unit), f[:, 3:6])
+    elif kind == LINEAR_KINEMATICS:  # id, position, velocity, acceleration (3 each)
+        ids, f = _items(data, header, 1, 9)
+        segments = _segment_ids(ids, header, 40, per_point=False)[:, 0]
+        message = LinearKinematics(segments, *(f[:, k : k + 3] * scale for k in (0, 3, 6)))
+    elif kind == ANGULAR_KINEMATICS:  # id, quaternion (4), angular velocity, acceleration (3)
+        ids, f = _items(data, header, 1, 10)
+        segments = _segment_ids(ids, header, 44, per_point=False)[:, 0]
+        message = AngularKinematics(segments, f[:, 0:4], f[:, 4:7], f[:, 7:10])
     elif kind == TIME_CODE:
         message = _decode_time_code(data, header)
     else:
@@ -599,6 +578,7 @@ def encode(
 # ---------------------------------------------------------------------------- body mapping
 _JOINT_PARENT_POINTS = np.array([POINTS_PER_SEGMENT * (p + 1) for _, p, _ in JOINTS], np.int64)
 _JOINT_CHILD_POINTS = np.array([POINTS_PER_SEGMENT * (c + 1) for _, _, c in JOINTS], np.int64)
+_BODY_IDS = np.arange(1, NUM_SEGMENTS + 1)
 #: (parent segment id, child segment id) -> joint index, for receivers.
 JOINT_BY_SEGMENTS: dict[tuple[int, int], int] = {
     (p + 1, c + 1): index for index, (_, p, c) in enumerate(JOINTS)
@@ -614,6 +594,8 @@ def body_pose(pose: PoseQuaternion) -> tuple[np.ndarray, np.ndarray]:
         MxtpError: a body segment missing or given twice.
     """
     ids = np.asarray(pose.segment_ids)
+    if ids.shape == _BODY_IDS.shape and (ids == _BODY_IDS).all():  # MVN's usual order
+        return pose.positions_m, pose.orientations_wxyz
     body = (ids >= 1) & (ids <= NUM_SEGMENTS)
     body_ids = ids[body]
     counts = np.bincount(body_ids, minlength=NUM_SEGMENTS + 1)[1:]
