@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.human import mxtp
 from nao_imitation_env.human.listener import MvnListener, serial_diff
+from nao_imitation_env.human.segments import JOINTS
 from nao_imitation_env.human.source import HumanSource
 
 WRAP = 2**32
@@ -319,6 +320,64 @@ def test_sample_counter_wrap_around_is_just_the_next_sample(stream):
     assert published == [s % WRAP for s in samples]
     assert (stats.lost, stats.stale, stats.restarts, stats.samples) == (0, 0, 0, 6)
     assert_frame_is(listener.latest(), WRAP + 2, joints_of=WRAP + 2, com_of=WRAP + 2)
+
+
+def test_a_sender_restarting_at_a_higher_counter_is_a_restart_not_a_loss(stream):
+    listener, sender, published = stream
+    for sample in (3_000_000_000, 3_000_000_001, 7, 8):  # 7 is 1.29e9 "newer" modulo 2^32
+        sender.send(*datagrams(sample))
+    delivered(listener, sender)
+    stats = listener.stats()
+    assert published == [3_000_000_000, 3_000_000_001, 7, 8]
+    assert (stats.restarts, stats.lost, stats.stale) == (1, 0, 0)
+    assert listener.latest_sample().stream == 1
+    assert_frame_is(listener.latest(), 8, joints_of=8, com_of=8)
+
+
+def by_hand(kind: bytes, sample: int, body: bytes, items: int, legacy: bool, fingers=0) -> bytes:
+    """A datagram packed with struct from the specification's layout (not the project encoder)."""
+    if legacy:
+        return struct.pack(">6sIBBIB7x", kind, sample, 0x80, items, sample * 4, 0) + body
+    return (
+        struct.pack(
+            ">6sIBBIBBBBHH", kind, sample, 0x80, items, sample * 4, 0, 23, 0, fingers, 0, len(body)
+        )  # fmt: skip
+        + body
+    )
+
+
+@pytest.mark.parametrize("legacy", [False, True])
+def test_datagrams_of_a_foreign_encoder_with_fingers_and_big_extras(stream, legacy):
+    """What another MVN encoder may send: 23 body + 40 finger segments in the pose (2 KB), joint
+    angles with local point ids and finger joints, a 36-byte CoM, time codes, and a 6 KB
+    datagram of a type this listener does not use."""
+    listener, sender, published = stream
+    rng = np.random.default_rng(9)
+    for sample in range(3):
+        positions, quats, joints, com = values(sample)
+        fingers = rng.normal(size=(40, 7)).astype(np.float32)
+        pose = b"".join(struct.pack(">i3f4f", k + 1, *positions[k], *quats[k]) for k in range(23))
+        pose += b"".join(struct.pack(">i7f", 24 + k, *fingers[k]) for k in range(40))
+        items = [
+            (256 * (parent + 1) + 2, 256 * (child + 1) + 1, np.degrees(joints[index]))
+            for index, (_, parent, child) in enumerate(JOINTS)
+        ] + [(256 * 15 + 1, 256 * 30, (5.0, 6.0, 7.0))]
+        angles = b"".join(struct.pack(">ii3f", a, b, *deg) for a, b, deg in items[::-1])
+        full_com = struct.pack(">9f", *com, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0)
+        sender.send(
+            by_hand(b"MXTP02", sample, pose, 63, legacy, fingers=40),
+            by_hand(b"MXTP25", sample, b"00:00:0%d.000" % sample, 1, legacy),
+            by_hand(b"MXTP20", sample, angles, len(items), legacy, fingers=40),
+            by_hand(b"MXTP13", sample, bytes(6000), 1, legacy),
+            by_hand(b"MXTP24", sample, full_com, 1, legacy),
+        )
+    delivered(listener, sender)
+    stats = listener.stats()
+    assert stats.bytes > 3 * 6000 and stats.rejected == 0
+    assert (stats.samples, stats.ignored) == (3, 6)  # types 25 and 13 are not used
+    assert published == [0, 1, 2]
+    assert_frame_is(listener.latest(), 2, joints_of=2, com_of=2)
+    assert listener.latest().time_s == 0.008
 
 
 def test_only_the_newest_frame_is_kept_for_a_slow_consumer(stream):

@@ -56,7 +56,8 @@ class ListenerStats:
         bytes: bytes received.
         samples: complete pose samples published as frames.
         lost: pose samples never seen: gaps in the pose sample counter (a sample that arrives
-            late, after a newer one, counts here and as ``stale``).
+            late, after a newer one, counts here and as ``stale``). A forward jump of
+            ``restart_jump_samples`` or more is a sender restart, not a loss.
         duplicates: datagrams of a sample already received.
         stale: datagrams of a sample older than the newest one of its type.
         incomplete: samples dropped before all their datagrams arrived, or complete samples
@@ -150,7 +151,9 @@ class StreamAssembler:
     ``restart_time_code_ms``. Such datagrams are held (bounded) until ``restart_guard_samples``
     distinct sample counters of the new stream have arrived and the old stream has been silent
     for ``restart_quiet_s``; then the state is reset and the held datagrams are replayed. A few
-    delayed or repeated old datagrams therefore never reset the stream.
+    delayed or repeated old datagrams therefore never reset the stream. A pose counter that jumps
+    forward by ``restart_jump_samples`` or more is newer anyway and taken at once; it counts as a
+    restart (new stream), not as that many lost samples.
 
     Args:
         character_id: the character (avatar) to follow; datagrams of others are rejected.
@@ -348,7 +351,12 @@ class StreamAssembler:
             return self.latest
         positions, orientations = mxtp.body_pose(message)
         if previous is not None:
-            self.stats.lost += max(serial_diff(counter, previous) - 1, 0)
+            gap = serial_diff(counter, previous) - 1
+            if gap >= self.restart_jump_samples:  # a sender restarted at a higher counter
+                self._stream += 1
+                self.stats.restarts += 1
+            else:
+                self.stats.lost += max(gap, 0)
         self.stats.samples += 1
         ja, com = self._joint_angles, self._com
         frame = HumanFrame(
