@@ -1,0 +1,117 @@
+"""Small rotation-matrix helpers used by the retargeting modules (single frames, no batching).
+
+Conventions: rotation matrices ``R`` map child coordinates into parent coordinates
+(``v_parent = R v_child``); ``R_x(a)``, ``R_y(a)``, ``R_z(a)`` are right-handed rotations by ``a``
+radians about the unit axes; ``R_u(a)`` (Rodrigues) about a unit axis ``u``:
+``R_u(a) = cos a I + sin a [u]x + (1 - cos a) u u^T``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: World / support-frame vertical.
+UP = np.array([0.0, 0.0, 1.0])
+
+
+def rot_x(angle_rad: float) -> np.ndarray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(angle_rad: float) -> np.ndarray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(angle_rad: float) -> np.ndarray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_axis(axis: np.ndarray, angle_rad: float) -> np.ndarray:
+    """``R_u(angle)`` about the unit vector ``axis`` (Rodrigues' formula)."""
+    u = np.asarray(axis, dtype=float)
+    u = u / np.linalg.norm(u)
+    k = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return c * np.eye(3) + s * k + (1.0 - c) * np.outer(u, u)
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    """``v / |v|``; a zero vector stays zero (callers reject degenerate input before)."""
+    v = np.asarray(v, dtype=float)
+    n = float(np.linalg.norm(v))
+    return v / n if n > 0.0 else v
+
+
+def best_angle_about_axis(m: np.ndarray, axis: np.ndarray) -> float:
+    """The angle ``a`` minimising ``||R_u(a) - M||_F``: the part of ``M`` that turns about ``u``.
+
+    ``trace(R_u(a)^T M) = cos a (tr M - u^T M u) + sin a u . w + u^T M u`` with
+    ``w = (M21 - M12, M02 - M20, M10 - M01)``, so ``a = atan2(u . w, tr M - u^T M u)``. For
+    ``M = R_u(a0)`` it returns ``a0``; for ``M = R_u(a0) S`` with ``S`` a small swing it returns a
+    twist angle close to ``a0`` (no singularity when ``M`` swings the axis away).
+    """
+    u = unit(axis)
+    w = np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    return math.atan2(float(u @ w), float(np.trace(m) - u @ m @ u))
+
+
+def heading_rotation(forward: np.ndarray) -> np.ndarray:
+    """The rotation about the vertical whose x axis is ``forward`` projected on the floor plane."""
+    return rot_z(math.atan2(float(forward[1]), float(forward[0])))
+
+
+def yaw_of(r: np.ndarray) -> float:
+    """Heading of a rotation matrix: the angle of its x axis projected on the floor plane.
+
+    Well defined unless the x axis is vertical; then the y axis is used (``atan2(-y_x, y_y)``).
+    """
+    if math.hypot(r[0, 0], r[1, 0]) > 1e-6:
+        return math.atan2(r[1, 0], r[0, 0])
+    return math.atan2(-r[0, 1], r[1, 1])
+
+
+def rpy_from_matrix(r: np.ndarray) -> np.ndarray:
+    """``(roll, pitch, yaw)`` with ``R = R_z(yaw) R_y(pitch) R_x(roll)``, pitch in [-pi/2, pi/2]."""
+    pitch = math.asin(max(-1.0, min(1.0, -float(r[2, 0]))))
+    roll = math.atan2(float(r[2, 1]), float(r[2, 2]))
+    yaw = math.atan2(float(r[1, 0]), float(r[0, 0]))
+    return np.array([roll, pitch, yaw])
+
+
+def matrix_from_rpy(rpy: np.ndarray) -> np.ndarray:
+    """``R_z(yaw) R_y(pitch) R_x(roll)`` for ``rpy = (roll, pitch, yaw)``."""
+    return rot_z(float(rpy[2])) @ rot_y(float(rpy[1])) @ rot_x(float(rpy[0]))
+
+
+def angle_between(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle (rad) between two non-zero vectors."""
+    c = float(unit(a) @ unit(b))
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
+def rotation_angle(r: np.ndarray) -> float:
+    """Angle (rad) of the rotation ``R`` (0 to pi)."""
+    return math.acos(max(-1.0, min(1.0, (float(np.trace(r)) - 1.0) / 2.0)))
+
+
+def wrap_angle(angle_rad: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def smoothstep(x: float, x0: float, x1: float) -> float:
+    """0 below ``x0``, 1 above ``x1``, ``3t^2 - 2t^3`` in between (C1-continuous blend weight)."""
+    t = min(1.0, max(0.0, (x - x0) / (x1 - x0)))
+    return t * t * (3.0 - 2.0 * t)
+
+
+def average_rotation(rs: np.ndarray) -> np.ndarray:
+    """The rotation nearest (Frobenius) to the mean of rotation matrices (k, 3, 3), by SVD."""
+    u, _, vt = np.linalg.svd(np.mean(np.asarray(rs, dtype=float), axis=0))
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
