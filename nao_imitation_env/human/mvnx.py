@@ -390,9 +390,11 @@ class _Reader:
         indices = np.asarray(self.indices)
         n = times_ms.size
         arrays: dict[str, np.ndarray] = {}
-        for name, chunks in self.data.items():
+        for name in list(self.data):
             spec = _FIELDS[name]
-            flat = np.stack(chunks)
+            # Stack one field at a time and drop its per-frame pieces at once: peak memory is
+            # the pieces plus one field's array, not twice everything.
+            flat = np.stack(self.data.pop(name))
             bad = ~np.all(np.isfinite(flat), axis=1)
             if bad.any():
                 k = int(np.argmax(bad))

@@ -62,7 +62,9 @@ class TakeSource:
 
     def finished(self, now_s: float) -> bool:
         """True once the last frame has been shown (never with ``loop``)."""
-        return not self.loop and now_s - self.start_s >= self.duration_s
+        # Compare in take time with a nanosecond of slack: (start + d) - start may round below d.
+        elapsed = (now_s - self.start_s) * self.speed
+        return not self.loop and elapsed >= self.take.duration_s - 1e-9
 
     def latest(self, now_s: float) -> HumanFrame | None:
         if now_s < self.start_s:

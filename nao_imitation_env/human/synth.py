@@ -78,7 +78,7 @@ BALL_X_M = 0.16
 TOE_TIP_X_M = round(HEEL_X_M + 0.152 * _H, 3)
 FOOT_HALF_WIDTH_M = 0.045
 #: A heel or toe point lower than this is in contact with the floor.
-CONTACT_HEIGHT_M = 0.002
+CONTACT_HEIGHT_M = 0.001
 
 # de Leva (1996) male mass fractions in percent, split over MVN segments:
 # lower trunk 11.17 -> Pelvis; middle trunk 16.33 -> L5, L3; upper trunk 15.96 -> T12 4.0,
@@ -349,7 +349,7 @@ def _arm_swings(frequency_hz: float, amplitude_deg: float, ramp_s: float, swing_
 def _squat(t: np.ndarray) -> Program:
     p = Program.rest(t.size)
     down = keyframes(t, [(1.0, 0.0), (2.6, 1.0), (3.2, 1.0), (4.8, 0.0)])
-    p.squat_m[:] = 0.30 * down
+    p.squat_m[:] = 0.27 * down  # plus ~3 cm because the hips move back: 30 cm in all
     p.pelvis_pitch_deg[:] = 30.0 * down
     p.joint_angles_deg[:, _J["jL5S1"], 2] = 8.0 * down
     p.joint_angles_deg[:, _J["jT1C7"], 2] = -15.0 * down  # keep looking ahead
