@@ -104,7 +104,7 @@ class BalanceFilterConfig:
     velocity_feedforward: bool = True
     max_reference_speed_m_s: float = 0.5
     preview_horizon_s: float = 0.6
-    preview_zmp_weight: float = 0.02
+    preview_zmp_weight: float = 0.1
     preview_terminal_weight: float = 10.0
     max_dt_s: float = 0.1
 
@@ -223,7 +223,14 @@ class BalanceFilter:
 
     @property
     def com_velocity_m_s(self) -> np.ndarray:
+        """CoM velocity of the next tick."""
         return self._vel.copy()
+
+    @property
+    def dcm_m(self) -> np.ndarray | None:
+        """DCM of the next tick, ``com + com_velocity / omega`` (None before the first step);
+        what :class:`~nao_imitation_env.balance.support_phase.LiftOffGate` checks."""
+        return None if self._com is None else self._com + self._vel / self.omega_rad_s
 
     def change_frame(self, old_frame_in_new: np.ndarray) -> None:
         """Re-express the state in a new frame; ``old_frame_in_new`` is the planar pose
@@ -268,6 +275,9 @@ class BalanceFilter:
             raise BalanceInputError(f"polygon must be a SupportPolygon, got {type(polygon)!r}")
         if target_polygon is not None and not isinstance(target_polygon, SupportPolygon):
             raise BalanceInputError("target_polygon must be a SupportPolygon or None")
+        window = None if preview_m is None else np.asarray(preview_m, dtype=float)
+        if window is not None and (window.ndim != 2 or window.shape[1] != 2):
+            raise BalanceInputError(f"preview_m must be (M, 2) references, got {window.shape}")
         omega = self.omega_rad_s
 
         # 1. Reference: hold over invalid input, add the bounded residual, project.
@@ -303,9 +313,9 @@ class BalanceFilter:
             vel = omega * (dcm - com)
 
         # 2. Desired ZMP.
-        preview_used = preview_m is not None
+        preview_used = window is not None
         if preview_used:
-            zmp_des = self._preview_zmp(com, vel, target, residual, preview_m, dcm_poly,
+            zmp_des = self._preview_zmp(com, vel, target, residual, window, dcm_poly,
                                         target_polygon, dt)  # fmt: skip
         else:
             wn = cfg.tracking_frequency_rad_s
@@ -394,7 +404,7 @@ class BalanceFilter:
         vel: np.ndarray,
         target: np.ndarray,
         residual: np.ndarray,
-        preview_m: np.ndarray,
+        window: np.ndarray,
         dcm_poly: SupportPolygon,
         target_polygon: SupportPolygon | None,
         dt: float,
@@ -404,9 +414,6 @@ class BalanceFilter:
         gains = preview_gains(
             dt, self.omega_rad_s, n, cfg.preview_zmp_weight, cfg.preview_terminal_weight
         )
-        window = np.asarray(preview_m, dtype=float)
-        if window.ndim != 2 or window.shape[1] != 2:
-            raise BalanceInputError(f"preview_m must be (M, 2) references, got {window.shape}")
         refs = np.empty((n + 1, 2))
         refs[0] = target
         count = min(window.shape[0], n)

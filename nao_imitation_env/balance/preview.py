@@ -6,12 +6,13 @@ Per axis, with the state ``x_0 = (c_0, c_dot_0)`` now, references ``r_0 .. r_N``
 (``x_{j+1} = A x_j + B p_j``, exact, see :func:`~nao_imitation_env.balance.lipm.lipm_transition`),
 minimise
 
-    J = sum_{j=1..N} (c_j - r_j)^2 + rho sum_{j=0..N-1} (p_j - r_j)^2 + w_T (xi_N - r_N)^2
+    J = sum_{j=1..N} (c_j - r_j)^2 + rho sum_{j=0..N-1} (p_j - c_j)^2 + w_T (xi_N - r_N)^2
 
 where ``xi_N = c_N + c_dot_N / omega`` is the DCM at the horizon (its terminal cost keeps the
-unstable mode bounded past the window) and ``rho`` keeps the ZMP near the reference (small CoM
-accelerations). ``J`` is quadratic in ``P = (p_0 .. p_{N-1})``; its minimiser is linear in
-``x_0`` and the references, so only its first element is kept (receding horizon):
+unstable mode bounded past the window) and ``rho (p_j - c_j)^2 = rho (z_c / g)^2 c_ddot_j^2``
+penalises CoM acceleration, keeping the ZMP near the CoM. ``J`` is quadratic in
+``P = (p_0 .. p_{N-1})``; its minimiser is linear in ``x_0`` and the references, and only its
+first element is kept (receding horizon):
 
     p_0 = k_x . x_0 + k_r . (r_0 .. r_N)
 
@@ -67,13 +68,16 @@ def preview_gains(
     dcm = np.array([1.0, 1.0 / omega_rad_s])
     tx = dcm @ powers[n]  # (2,)
     tu = np.array([dcm @ (powers[n - 1 - i] @ b) for i in range(n)])  # (N,)
-    hess = su.T @ su + zmp_weight * np.eye(n) + terminal_weight * np.outer(tu, tu)
+    # ZMP minus CoM at ticks 0..N-1: P - (c_0..c_{N-1}) = M P - S0 x_0.
+    s0 = np.vstack([np.array([[1.0, 0.0]]), sx[:-1]])
+    m = np.eye(n) - np.vstack([np.zeros((1, n)), su[:-1]])
+    hess = su.T @ su + zmp_weight * (m.T @ m) + terminal_weight * np.outer(tu, tu)
     first = np.linalg.solve(hess, np.eye(n)[0])  # first row of H^-1 (H symmetric)
     k_r = np.zeros(n + 1)
     k_r[1:] += first @ su.T
-    k_r[:-1] += zmp_weight * first
     k_r[-1] += terminal_weight * float(first @ tu)
     k_x = -(first @ su.T @ sx + terminal_weight * float(first @ tu) * tx)
+    k_x += zmp_weight * (first @ m.T @ s0)
     k_x.flags.writeable = False
     k_r.flags.writeable = False
     return PreviewGains(state_gain=k_x, reference_gain=k_r)

@@ -13,7 +13,8 @@ that never flips the phase. The condition comes from:
 * otherwise the foot's height ``h`` above its calibrated floor (the lower of the ankle point
   ``<Side>Foot`` and the ball point ``<Side>Toe``, each relative to its own height in the first
   ``calibration_s`` of the take, where the performer stands in the N-pose) and the vertical speed
-  ``v`` of that point (backward difference, first-order low-pass ``speed_filter_s``):
+  ``v`` of that point (least-squares slope of its height over the last ``speed_window_s``, so the
+  speed noise does not grow with the frame rate):
   down -> lifted when ``h > lift_height_m``, or ``h > land_height_m`` and ``v > lift_speed_m_s``;
   lifted -> down when ``h < land_height_m`` and ``|v| < land_speed_m_s``.
   Hysteresis on height (``land < lift``) and speed replaces the thesis's single 200 mm threshold.
@@ -31,6 +32,7 @@ single support on the other passes through ``DOUBLE``.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,7 +58,9 @@ class SupportPhaseConfig:
 
     The defaults leave room for what the real takes in ``../shared/mocap`` show with both feet
     flat: foot points rising up to 13 mm above their start height and vertical speeds up to
-    0.09 m/s.
+    0.09 m/s. A lift is reported about ``dwell_s`` after the foot passes ``lift_height_m`` (or
+    ``land_height_m`` when rising fast), a landing ``dwell_s`` plus about ``speed_window_s`` after
+    the foot comes to rest.
     """
 
     lift_height_m: float = 0.03
@@ -64,7 +68,7 @@ class SupportPhaseConfig:
     lift_speed_m_s: float = 0.15
     land_speed_m_s: float = 0.10
     dwell_s: float = 0.05
-    speed_filter_s: float = 0.03
+    speed_window_s: float = 0.08
     calibration_s: float = 0.1
     floor_tracking_s: float | None = 3.0
 
@@ -75,7 +79,7 @@ class SupportPhaseConfig:
             "lift_speed_m_s": self.lift_speed_m_s,
             "land_speed_m_s": self.land_speed_m_s,
             "dwell_s": self.dwell_s,
-            "speed_filter_s": self.speed_filter_s,
+            "speed_window_s": self.speed_window_s,
             "calibration_s": self.calibration_s,
         }
         for name, value in values.items():
@@ -131,7 +135,7 @@ class SupportPhaseDetector:
         self._calibration: list[np.ndarray] = []
         self._calibration_start: float | None = None
         self._last_time: float | None = None
-        self._last_z: np.ndarray | None = None
+        self._history: deque[tuple[float, np.ndarray]] = deque()
         self._speed = np.zeros(4)
         #: (2,) heights of the left and right foot above their floor, m (NaN before calibration).
         self.foot_height_m = np.full(2, np.nan)
@@ -183,19 +187,18 @@ class SupportPhaseDetector:
             return self.phase
         self.rejected = False
         self._update_speed(t, z)
-
         if self._floor is None:
             self._calibrate(t, z)
-            if self._floor is None:
-                self._last_time, self._last_z = t, z
-                return self.phase
-
-        heights = z - self._floor
-        lower = [int(np.argmin(heights[0:2])), 2 + int(np.argmin(heights[2:4]))]
-        self.foot_height_m = heights[lower].copy()
-        self.foot_speed_m_s = self._speed[lower].copy()
-        self.source = "height" if contacts is None else "contacts"
         cfg = self.config
+        self.source = "height" if contacts is None else "contacts"
+        if self._floor is not None:
+            heights = z - self._floor
+            lower = [int(np.argmin(heights[0:2])), 2 + int(np.argmin(heights[2:4]))]
+            self.foot_height_m = heights[lower].copy()
+            self.foot_speed_m_s = self._speed[lower].copy()
+        elif contacts is None:
+            self._last_time = t  # no floor yet: stay in the initial phase
+            return self.phase
         for foot in (0, 1):
             if contacts is not None:
                 down = bool(contacts[2 * foot] or contacts[2 * foot + 1])
@@ -209,10 +212,11 @@ class SupportPhaseDetector:
                 else:
                     wants_change = h < cfg.land_height_m and abs(v) < cfg.land_speed_m_s
             self._debounce(foot, wants_change, t)
-        self._track_floor(t, z, heights)
+        if self._floor is not None:
+            self._track_floor(t, z, z - self._floor)
         self.airborne = not (self.foot_down[0] or self.foot_down[1])
         self.phase = _phase_of(self.foot_down[0], self.foot_down[1], self.phase)
-        self._last_time, self._last_z = t, z
+        self._last_time = t
         return self.phase
 
     # -- pieces -------------------------------------------------------------------------------
@@ -228,13 +232,18 @@ class SupportPhaseDetector:
         return flags > 0.5
 
     def _update_speed(self, t: float, z: np.ndarray) -> None:
-        if self._last_time is None or self._last_z is None:
+        """Least-squares slope of each point's height over the last ``speed_window_s``."""
+        history = self._history
+        history.append((t, z))
+        while history and history[0][0] < t - self.config.speed_window_s - 1e-9:
+            history.popleft()
+        if len(history) < 2:
+            self._speed = np.zeros(4)
             return
-        dt = t - self._last_time
-        raw = (z - self._last_z) / dt
-        tau = self.config.speed_filter_s
-        alpha = 1.0 if tau == 0.0 else 1.0 - math.exp(-dt / tau)
-        self._speed += alpha * (raw - self._speed)
+        times = np.array([sample[0] for sample in history])
+        heights = np.array([sample[1] for sample in history])
+        centred = times - times.mean()
+        self._speed = centred @ (heights - heights.mean(axis=0)) / float(centred @ centred)
 
     def _calibrate(self, t: float, z: np.ndarray) -> None:
         if self._calibration_start is None:

@@ -31,9 +31,10 @@ import numpy as np
 from nao_imitation_env.balance.errors import BalanceInputError
 from nao_imitation_env.balance.phase import SupportPhase
 from nao_imitation_env.balance.planar import as_pose, transform_points
+from nao_imitation_env.robot.constants import SOLE_X_M, SOLE_Y_LEFT_M
 
-#: Cross products below this (m^2) count as collinear when building a hull.
-_COLLINEAR_M2 = 1e-14
+#: Hull vertices closer than this (m) to the chord of their neighbours are dropped.
+_FLAT_M = 1e-9
 #: Polygons with less area than this (m^2) are treated as empty when shrinking.
 _MIN_AREA_M2 = 1e-12
 
@@ -42,14 +43,15 @@ _MIN_AREA_M2 = 1e-12
 class SoleRectangle:
     """The sole of a NAO foot in its ankle frame (x forward, y left), metres.
 
-    The defaults are the left foot (B-Human's V5 rectangle, see ``reference/NAO_MODEL.md``); the
-    right foot is the mirror image in y (``y`` from ``-y_max_m`` to ``-y_min_m``).
+    The defaults are NAO's left foot from :mod:`nao_imitation_env.robot.constants` (B-Human's V5
+    rectangle: x -0.048..0.114, y -0.038..0.048); the right foot is the mirror image in y
+    (``y`` from ``-y_max_m`` to ``-y_min_m``).
     """
 
-    x_min_m: float = -0.048
-    x_max_m: float = 0.114
-    y_min_m: float = -0.038
-    y_max_m: float = 0.048
+    x_min_m: float = SOLE_X_M[0]
+    x_max_m: float = SOLE_X_M[1]
+    y_min_m: float = SOLE_Y_LEFT_M[0]
+    y_max_m: float = SOLE_Y_LEFT_M[1]
 
     def __post_init__(self) -> None:
         values = (self.x_min_m, self.x_max_m, self.y_min_m, self.y_max_m)
@@ -74,9 +76,9 @@ NAO_SOLE = SoleRectangle()
 
 
 def convex_hull(points_m: np.ndarray) -> np.ndarray:
-    """Convex hull (Andrew's monotone chain) of (k, 2) points: (m, 2) vertices, CCW, starting at
-    the lowest-x point, without repeated or collinear vertices. ``m`` is 1 or 2 when the points
-    are all coincident or collinear."""
+    """Convex hull (Andrew's monotone chain) of (k, 2) points: (m, 2) vertices, CCW, without
+    repeated vertices or vertices within ``1e-9`` m of the chord of their neighbours. ``m`` is
+    1 or 2 when the points are all coincident or collinear."""
     flat = np.asarray(points_m, dtype=float).reshape(-1, 2)
     pts = sorted({(float(x), float(y)) for x, y in flat})
     if len(pts) <= 2:
@@ -85,18 +87,34 @@ def convex_hull(points_m: np.ndarray) -> np.ndarray:
     def cross(o: tuple, a: tuple, b: tuple) -> float:
         return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 
+    # Exact orientation tests here: a tolerance would break the chain's ordering argument on
+    # nearly vertical lines. Near-degenerate vertices are removed afterwards.
     lower: list[tuple[float, float]] = []
     for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= _COLLINEAR_M2:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0.0:
             lower.pop()
         lower.append(p)
     upper: list[tuple[float, float]] = []
     for p in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= _COLLINEAR_M2:
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0.0:
             upper.pop()
         upper.append(p)
     hull = lower[:-1] + upper[:-1]
-    return np.array(hull, dtype=float)
+    # Drop vertices that (almost) lie on the segment of their neighbours: removing one moves the
+    # boundary by less than _FLAT_M, and keeps every edge long enough for a well-defined normal.
+    removed = True
+    while removed and len(hull) >= 3:
+        removed = False
+        count = len(hull)
+        for i in range(count):
+            a, b, c = hull[i - 1], hull[i], hull[(i + 1) % count]
+            chord = math.hypot(c[0] - a[0], c[1] - a[1])
+            short = math.hypot(b[0] - a[0], b[1] - a[1]) < _FLAT_M
+            if short or chord < _FLAT_M or abs(cross(a, b, c)) < _FLAT_M * chord:
+                del hull[i]
+                removed = True
+                break
+    return np.array(hull, dtype=float).reshape(-1, 2)
 
 
 def _area_centroid(vertices: np.ndarray) -> tuple[float, np.ndarray]:
