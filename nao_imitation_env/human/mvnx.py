@@ -103,9 +103,17 @@ _FIELDS: dict[str, _Field] = {
 _REQUIRED = ("orientation", "position")
 
 
+_LOCAL_NAMES: dict[str, str] = {}
+
+
 def _local(tag: str) -> str:
-    """Tag name without its ``{namespace}``."""
-    return tag.rpartition("}")[2] if tag[:1] == "{" else tag
+    """Tag name without its ``{namespace}`` (memoised: a file has a few dozen distinct tags)."""
+    name = _LOCAL_NAMES.get(tag)
+    if name is None:
+        name = tag.rpartition("}")[2] if tag[:1] == "{" else tag
+        if len(_LOCAL_NAMES) < 4096:
+            _LOCAL_NAMES[tag] = name
+    return name
 
 
 def _parse_floats(text: str | None) -> np.ndarray:
