@@ -1,0 +1,277 @@
+"""``report.json`` and ``report.md``: the results of an evaluation, for tools and for people.
+
+``report.json`` is ``{"episodes": [...], "summary": {...}}``. Each episode carries EPISODE_FIELDS
+(take file stem, speed, seed, policy, then the DESIGN.md metrics; None/null where a metric had no
+data) and may carry diagnostics after them (``fall_reason``, ``ticks``, safety counters). The
+summary has the totals and, per playback speed (``by_speed``, ascending), the episode count,
+falls, ``fall_rate`` = falls / episodes, and the mean of each error metric over the episodes
+that have it (the minimum for ``zmp_margin_min_mm``, the maximum for ``step_ms_p99``, the sum
+for ``limit_violations``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nao_imitation_env.errors import NaoImitationError
+
+#: Fields every episode has, in this order.
+EPISODE_FIELDS: tuple[str, ...] = (
+    "take",
+    "speed",
+    "seed",
+    "policy",
+    "fell",
+    "fall_time_s",
+    "duration_s",
+    "hand_error_mm",
+    "foot_error_mm",
+    "joint_rmse_deg",
+    "com_error_mm",
+    "zmp_margin_min_mm",
+    "step_ms_median",
+    "step_ms_p99",
+    "limit_violations",
+)
+#: Metrics averaged per speed in the summary.
+MEAN_METRICS: tuple[str, ...] = (
+    "hand_error_mm",
+    "foot_error_mm",
+    "joint_rmse_deg",
+    "com_error_mm",
+    "step_ms_median",
+)
+_NUMBER_OR_NULL = (
+    "fall_time_s",
+    "hand_error_mm",
+    "foot_error_mm",
+    "joint_rmse_deg",
+    "com_error_mm",
+    "zmp_margin_min_mm",
+    "step_ms_median",
+    "step_ms_p99",
+)
+
+REPORT_JSON = "report.json"
+REPORT_MD = "report.md"
+
+
+class ReportError(NaoImitationError):
+    """An episode record or a report file does not have the documented fields."""
+
+
+def check_episode(episode: dict[str, Any], where: str = "episode") -> None:
+    """Raise :class:`ReportError` naming the field if ``episode`` is not a valid record."""
+    missing = [name for name in EPISODE_FIELDS if name not in episode]
+    if missing:
+        raise ReportError(f"{where}: missing {', '.join(missing)}")
+    if not isinstance(episode["take"], str) or not episode["take"]:
+        raise ReportError(f"{where}: take must be a non-empty file stem")
+    if not _is_number(episode["speed"]) or episode["speed"] <= 0:
+        raise ReportError(f"{where}: speed must be a positive number, got {episode['speed']!r}")
+    if not isinstance(episode["seed"], int) or isinstance(episode["seed"], bool):
+        raise ReportError(f"{where}: seed must be an integer, got {episode['seed']!r}")
+    if not isinstance(episode["policy"], str):
+        raise ReportError(f"{where}: policy must be a string ('none' or a path)")
+    if not isinstance(episode["fell"], bool):
+        raise ReportError(f"{where}: fell must be true or false, got {episode['fell']!r}")
+    if episode["fell"] != (episode["fall_time_s"] is not None):
+        raise ReportError(f"{where}: fall_time_s must be given exactly when fell is true")
+    if not _is_number(episode["duration_s"]) or episode["duration_s"] < 0:
+        raise ReportError(f"{where}: duration_s must be a number >= 0")
+    for name in _NUMBER_OR_NULL:
+        value = episode[name]
+        if value is not None and not _is_number(value):
+            raise ReportError(f"{where}: {name} must be a number or null, got {value!r}")
+    violations = episode["limit_violations"]
+    if not isinstance(violations, int) or isinstance(violations, bool) or violations < 0:
+        raise ReportError(f"{where}: limit_violations must be an integer >= 0")
+
+
+def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The ``summary`` of a report (see the module docstring)."""
+    speeds = sorted({float(e["speed"]) for e in episodes})
+    by_speed = [
+        {"speed": s, **_group([e for e in episodes if float(e["speed"]) == s])} for s in speeds
+    ]
+    overall = _group(episodes)
+    return {
+        "episodes": overall["episodes"],
+        "falls": overall["falls"],
+        "fall_rate": overall["fall_rate"],
+        "limit_violations": overall["limit_violations"],
+        "takes": sorted({e["take"] for e in episodes}),
+        "policies": sorted({e["policy"] for e in episodes}),
+        "by_speed": by_speed,
+    }
+
+
+def build_report(episodes: Iterable[dict[str, Any]]) -> dict[str, Any]:
+    """``{"episodes": [...], "summary": {...}}``, episodes sorted by take, speed, seed.
+
+    NaN/Inf values become None (null) and numpy scalars plain numbers before the checks."""
+    records = [_finite(dict(e)) for e in episodes]
+    for i, episode in enumerate(records):
+        check_episode(episode, f"episode {i}")
+    records.sort(key=lambda e: (e["take"], float(e["speed"]), e["seed"], e["policy"]))
+    ordered = [
+        {name: e[name] for name in EPISODE_FIELDS}
+        | {k: v for k, v in e.items() if k not in EPISODE_FIELDS}
+        for e in records
+    ]
+    return {"episodes": ordered, "summary": summarize(ordered)}
+
+
+def write_report(
+    out_dir: str | os.PathLike, episodes: Iterable[dict[str, Any]], plots: Sequence[str] = ()
+) -> dict[str, Any]:
+    """Write ``report.json`` and ``report.md`` into ``out_dir`` (created); return the report.
+
+    ``plots`` are file names (relative to ``out_dir``) the Markdown links to. Files are written
+    atomically (a reader never sees half a report)."""
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ReportError(f"cannot create the report folder {out}: {exc}") from exc
+    report = build_report(episodes)
+    _write_atomic(out / REPORT_JSON, json.dumps(_finite(report), indent=2) + "\n")
+    _write_atomic(out / REPORT_MD, markdown(report, plots))
+    return report
+
+
+def load_report(path: str | os.PathLike) -> dict[str, Any]:
+    """Read and check a ``report.json``."""
+    path = Path(path)
+    try:
+        report = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ReportError(f"cannot read {path}: {exc}") from exc
+    if not isinstance(report, dict) or set(report) != {"episodes", "summary"}:
+        raise ReportError(f"{path}: expected an object with 'episodes' and 'summary'")
+    for i, episode in enumerate(report["episodes"]):
+        check_episode(episode, f"{path} episode {i}")
+    return report
+
+
+# -- Markdown ----------------------------------------------------------------------------------
+def markdown(report: dict[str, Any], plots: Sequence[str] = ()) -> str:
+    """The report as Markdown tables: per speed, then per episode, then the plots."""
+    summary = report["summary"]
+    lines = [
+        "# nao-imitation evaluation",
+        "",
+        f"{summary['episodes']} episodes: {len(summary['takes'])} takes "
+        f"({', '.join(summary['takes'])}), policy {', '.join(summary['policies'])}. "
+        f"Falls: {summary['falls']} (fall rate {_fmt(summary['fall_rate'], 2)}). "
+        f"Limit violations: {summary['limit_violations']}.",
+        "",
+        "Metrics as defined in DESIGN.md: errors are means over an episode's ticks until the end "
+        "of the take or the fall; the ZMP margin is the smallest signed distance of the measured "
+        "centre of pressure to the support polygon (positive inside).",
+        "",
+        "## By playback speed",
+        "",
+        "| speed | episodes | falls | fall rate | hand mm | foot mm | joint RMSE deg | CoM mm "
+        "| min ZMP margin mm | step ms median | step ms p99 | limit violations |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for g in summary["by_speed"]:
+        lines.append(
+            f"| {g['speed']:g}x | {g['episodes']} | {g['falls']} | {_fmt(g['fall_rate'], 2)} "
+            f"| {_fmt(g['hand_error_mm'])} | {_fmt(g['foot_error_mm'])} "
+            f"| {_fmt(g['joint_rmse_deg'])} | {_fmt(g['com_error_mm'])} "
+            f"| {_fmt(g['zmp_margin_min_mm'])} | {_fmt(g['step_ms_median'], 2)} "
+            f"| {_fmt(g['step_ms_p99'], 2)} | {g['limit_violations']} |"
+        )
+    lines += [
+        "",
+        "## Episodes",
+        "",
+        "| take | speed | seed | policy | fell at s | duration s | hand mm | foot mm "
+        "| joint RMSE deg | CoM mm | min ZMP margin mm | step ms median | step ms p99 "
+        "| limit violations |",
+        "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for e in report["episodes"]:
+        fell = _fmt(e["fall_time_s"], 2) if e["fell"] else "no fall"
+        lines.append(
+            f"| {e['take']} | {e['speed']:g}x | {e['seed']} | {e['policy']} | {fell} "
+            f"| {_fmt(e['duration_s'], 2)} | {_fmt(e['hand_error_mm'])} "
+            f"| {_fmt(e['foot_error_mm'])} | {_fmt(e['joint_rmse_deg'])} "
+            f"| {_fmt(e['com_error_mm'])} | {_fmt(e['zmp_margin_min_mm'])} "
+            f"| {_fmt(e['step_ms_median'], 2)} | {_fmt(e['step_ms_p99'], 2)} "
+            f"| {e['limit_violations']} |"
+        )
+    falls = [e for e in report["episodes"] if e["fell"] and e.get("fall_reason")]
+    if falls:
+        lines += ["", "## Falls", ""]
+        for e in falls:
+            lines.append(
+                f"- {e['take']} at {e['speed']:g}x, seed {e['seed']}: "
+                f"{_fmt(e['fall_time_s'], 2)} s, {e['fall_reason']}"
+            )
+    if plots:
+        lines += ["", "## Plots", ""]
+        lines += [f"![{Path(p).stem}]({p})" for p in plots]
+    return "\n".join(lines) + "\n"
+
+
+# -- helpers -----------------------------------------------------------------------------------
+def _group(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    n = len(episodes)
+    falls = sum(1 for e in episodes if e["fell"])
+    group: dict[str, Any] = {
+        "episodes": n,
+        "falls": falls,
+        "fall_rate": falls / n if n else None,
+    }
+    for name in MEAN_METRICS:
+        values = [e[name] for e in episodes if e[name] is not None]
+        group[name] = sum(values) / len(values) if values else None
+    margins = [e["zmp_margin_min_mm"] for e in episodes if e["zmp_margin_min_mm"] is not None]
+    group["zmp_margin_min_mm"] = min(margins) if margins else None
+    p99 = [e["step_ms_p99"] for e in episodes if e["step_ms_p99"] is not None]
+    group["step_ms_p99"] = max(p99) if p99 else None
+    group["limit_violations"] = sum(int(e["limit_violations"]) for e in episodes)
+    return group
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _finite(value: Any) -> Any:
+    """JSON has no NaN/Inf: write them as null; numpy scalars and arrays as plain values."""
+    if isinstance(value, (np.generic, np.ndarray)):
+        value = value.tolist()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def _fmt(value: float | None, digits: int = 1) -> str:
+    return "–" if value is None else f"{value:.{digits}f}"
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
