@@ -6,6 +6,7 @@ Expected values come from the raw XML text, pulled out with regular expressions 
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import tracemalloc
 from pathlib import Path
@@ -17,7 +18,14 @@ from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.human import rotations
 from nao_imitation_env.human.joint_angles import ISB_OFFSETS_WXYZ
 from nao_imitation_env.human.mvnx import MvnxError, read_mvnx
-from nao_imitation_env.human.segments import JOINT_NAMES, SEGMENT_NAMES, segment_index
+from nao_imitation_env.human.mvnx_writer import write_mvnx
+from nao_imitation_env.human.segments import (
+    JOINT_NAME_ALIASES,
+    JOINT_NAMES,
+    JOINTS,
+    SEGMENT_NAMES,
+    segment_index,
+)
 
 #: From SOURCES.md: file -> (MVNX version, MVN version, rate Hz, frames, length s).
 SOURCES = {
@@ -163,6 +171,26 @@ def test_v3_and_v4_calibration_frames_and_point_tags(real_takes, takes):
             np.testing.assert_allclose(identity, np.tile([1.0, 0, 0, 0], (23, 1)), atol=1e-6)
     present = {SOURCES[p.name][0] for p in real_takes if p.name in SOURCES}
     assert versions >= present
+
+
+def joint_point_errors(take) -> list[float]:
+    """Per joint: max |p_child - (p_parent + R_parent * joint point in the parent frame)|, m."""
+    r = rotations.to_matrix(take.orientations)
+    old = {v: k for k, v in JOINT_NAME_ALIASES.items()}
+    errors = []
+    for name, parent, child in JOINTS:
+        points = take.points[SEGMENT_NAMES[parent]]
+        offset = points[name] if name in points else points[old[name]]
+        predicted = take.positions[:, parent] + r[:, parent] @ offset
+        errors.append(float(np.linalg.norm(take.positions[:, child] - predicted, axis=1).max()))
+    return errors
+
+
+def test_orientations_and_points_place_every_child_segment(real_takes, takes):
+    """Positions, orientations (v3 arms converted) and point offsets agree in every frame."""
+    for path in real_takes:
+        errors = joint_point_errors(takes[path.name])
+        assert max(errors) < 0.005, (path.name, np.round(errors, 4))
 
 
 def test_v3_shoulder_joint_alias_is_read(real_takes, takes):
@@ -334,6 +362,25 @@ def test_time_going_backwards_and_bad_attributes(tmp_path, small_v4):
     )
     with pytest.raises(MvnxError, match=r"segments missing from <segments>: LeftToe"):
         read_mvnx(path)
+
+
+def test_nine_value_centre_of_mass_round_trips_and_must_not_change_width(tmp_path, small_v4):
+    """Newer MVN writes CoM position, velocity and acceleration (9 values) per frame."""
+    take = read_mvnx(small_v4)
+    velocity = np.gradient(take.com, take.times, axis=0)
+    acceleration = np.gradient(velocity, take.times, axis=0)
+    nine = dataclasses.replace(take, com_velocity=velocity, com_acceleration=acceleration)
+    path = tmp_path / "com9.mvnx"
+    write_mvnx(nine, path)
+    (_, body) = raw_frames(text_of(path))[3]
+    assert raw_values(body, "centerOfMass").size == 9
+    back = read_mvnx(path)
+    np.testing.assert_allclose(back.com, take.com, atol=5e-7)
+    np.testing.assert_allclose(back.com_velocity, velocity, atol=5e-7)
+    np.testing.assert_allclose(back.com_acceleration, acceleration, atol=5e-7)
+    mixed = corrupt(tmp_path, path, 5, "centerOfMass", lambda t: " ".join(t.split()[:3]))
+    with pytest.raises(MvnxError, match=r"<centerOfMass> has 3 values, expected 9"):
+        read_mvnx(mixed)
 
 
 def test_foot_contacts_must_be_flags(tmp_path, real_takes):

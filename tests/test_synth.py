@@ -17,7 +17,7 @@ from nao_imitation_env.human import rotations, synth
 from nao_imitation_env.human.joint_angles import joint_angles_from_orientations
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.human.mvnx_writer import write_mvnx
-from nao_imitation_env.human.segments import JOINT_NAMES, JOINTS, segment_index
+from nao_imitation_env.human.segments import JOINT_NAMES, JOINTS, SEGMENT_NAMES, segment_index
 
 DEMO = Path(__file__).resolve().parents[1] / "mocap" / "demo"
 S = segment_index
@@ -149,6 +149,17 @@ def test_segment_lengths_are_constant(shipped):
         for joint, parent, child in JOINTS:
             lengths = np.linalg.norm(take.positions[:, child] - take.positions[:, parent], axis=1)
             assert np.ptp(lengths) < 3e-4, (name, joint, np.ptp(lengths))
+
+
+def test_positions_follow_from_orientations_and_segment_points(shipped):
+    """Forward kinematics: each child origin is its joint point, seen from the parent."""
+    for name, take in shipped.items():
+        r = rotations.to_matrix(take.orientations)
+        for joint, parent, child in JOINTS:
+            offset = take.points[SEGMENT_NAMES[parent]][joint]
+            predicted = take.positions[:, parent] + r[:, parent] @ offset
+            error = np.linalg.norm(take.positions[:, child] - predicted, axis=1).max()
+            assert error < 3e-4, (name, joint, error)
 
 
 def test_feet_in_contact_are_flat_on_the_floor_and_all_takes_start_and_end_at_rest(shipped):

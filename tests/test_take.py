@@ -88,6 +88,11 @@ def test_interpolation_between_two_frames():
     assert t.frame_at(0.6).foot_contacts.tolist() == [False, False, True, True]
 
 
+def test_frame_at_rejects_a_non_finite_time():
+    with pytest.raises(ValueError, match="finite"):
+        tiny_take().frame_at(float("nan"))
+
+
 def test_joint_angles_interpolate_the_short_way_across_180_degrees():
     mid = tiny_take(joint_z_deg=(170.0, -170.0)).frame_at(0.55)
     assert abs(abs(math.degrees(mid.joint_angles_rad[0, 2])) - 180.0) < 1e-9

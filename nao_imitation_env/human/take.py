@@ -176,6 +176,8 @@ class Take:
         ``slerp(q_i, q_{i+1}, u)``; foot contacts are those of frame i. ``t_s`` outside the take
         is clamped to the first or last frame. ``sample`` is i.
         """
+        if not np.isfinite(t_s):
+            raise ValueError(f"frame_at needs a finite time, got {t_s}")
         times = self.times
         t = float(np.clip(t_s, times[0], times[-1]))
         i = int(np.searchsorted(times, t, side="right")) - 1
