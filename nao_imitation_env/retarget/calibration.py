@@ -117,6 +117,8 @@ class HumanCalibration:
         toe_extent_m: (2,) toe tip distance ahead of the ankle, along the foot, m.
         foot_separation_m: horizontal distance between the two ankles, m.
         foot_yaw_rad: (2,) heading of each foot (ankle to ball joint) relative to ``B0``, rad.
+        foot_point_z_world_m: (4,) world z of the left ankle, left ball, right ankle and right ball
+            joints (Foot and Toe segment origins) in the calibration pose, m.
         com_world_m: (3,) centre of mass in the calibration pose, world, m.
         head_com_offset_m: CoM of head and neck above the head joint (C1), along the head's z, m.
         time_s: time of the first calibration frame, s.
@@ -140,6 +142,7 @@ class HumanCalibration:
     toe_extent_m: np.ndarray
     foot_separation_m: float
     foot_yaw_rad: np.ndarray
+    foot_point_z_world_m: np.ndarray
     com_world_m: np.ndarray
     head_com_offset_m: float
     time_s: float
@@ -324,6 +327,9 @@ class HumanCalibration:
             toe_extent_m=toe_ext,
             foot_separation_m=float(math.hypot(*(ankles[0] - ankles[1])[:2])),
             foot_yaw_rad=foot_yaw,
+            foot_point_z_world_m=np.array(
+                [pos[s, 2] for m in LIMBS for s in (m.foot, m.toe)], dtype=float
+            ),
             com_world_m=np.zeros(3),
             head_com_offset_m=head_com,
             time_s=float(good[0].time_s),

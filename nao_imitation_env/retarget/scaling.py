@@ -103,6 +103,7 @@ def scale_to_robot(
     robot_soles_m: np.ndarray,
     right_weight: float = 0.5,
     segments: RobotSegments = NAO_SEGMENTS,
+    hip_centre_m: np.ndarray | None = None,
 ) -> ScaledBody:
     """Scale ``human`` (keypoints in the human support frame) onto NAO.
 
@@ -113,6 +114,8 @@ def scale_to_robot(
             stance foot's is used in single support.
         right_weight: ``w`` in [0, 1], weight of the right leg's hip centre in double support.
         segments: NAO segment lengths.
+        hip_centre_m: (3,) a given robot hip centre: the legs are not scaled (upper-body-only
+            recordings, whose legs are not tracked); legs then hang straight from the hips.
     """
     sg = segments
     sole = np.array(robot_soles_m, dtype=float)
@@ -120,6 +123,8 @@ def scale_to_robot(
     knee = np.zeros((2, 3))
     hip = np.zeros((2, 3))
     centres = np.zeros((2, 3))
+    if hip_centre_m is not None:
+        return _upper_body(human, np.asarray(hip_centre_m, dtype=float), sole, sg)
     if phase == SupportPhase.DOUBLE:
         stance = (0, 1)
     elif phase == SupportPhase.LEFT:
@@ -142,6 +147,22 @@ def scale_to_robot(
         ankle[k] = _step(knee[k], human.knee[k], human.ankle[k], sg.tibia_m)
         sole[k] = _step(ankle[k], human.ankle[k], human.sole[k], sg.foot_height_m)
 
+    return _with_upper_body(human, hip_centre, sole, ankle, knee, hip, sg)
+
+
+def _upper_body(
+    human: HumanKeypoints, hip_centre: np.ndarray, sole: np.ndarray, sg: RobotSegments
+) -> ScaledBody:
+    """Legs straight below fixed hips, upper body scaled from ``hip_centre``."""
+    hip = np.array([hip_centre + s * np.array([0.0, sg.hip_offset_y_m, 0.0]) for s in (1, -1)])
+    down = np.array([0.0, 0.0, 1.0])
+    knee = hip - sg.thigh_m * down
+    ankle = knee - sg.tibia_m * down
+    sole = ankle - sg.foot_height_m * down
+    return _with_upper_body(human, hip_centre, sole, ankle, knee, hip, sg)
+
+
+def _with_upper_body(human, hip_centre, sole, ankle, knee, hip, sg: RobotSegments) -> ScaledBody:
     sh_c = _step(hip_centre, human.hip_centre, human.shoulder_centre, sg.torso_m)
     shoulder = np.array(
         [
