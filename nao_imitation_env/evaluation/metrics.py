@@ -34,12 +34,12 @@ import numpy as np
 
 from nao_imitation_env.balance.support_polygon import SupportPolygon, convex_hull
 from nao_imitation_env.control.safety import command_within_limits
+from nao_imitation_env.robot.standing import FALL_TILT_DEG, FALL_TORSO_HEIGHT_M
 from nao_imitation_env.transport.mujoco_sim import GroundTruth
 
-#: Torso origin below this height (m) is a fall.
-FALL_HEIGHT_M = 0.20
-#: Torso tilt above this angle (deg) is a fall.
-FALL_TILT_DEG = 50.0
+#: Torso origin below this height (m) is a fall; tilt above this angle (deg) is a fall (the
+#: same thresholds as ``nao-imitate stand``).
+FALL_HEIGHT_M = FALL_TORSO_HEIGHT_M
 #: A foot carrying at least this normal force (N, ~2% of NAO's weight) supports the robot.
 FOOT_LOADED_N = 1.0
 

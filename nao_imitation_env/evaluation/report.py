@@ -131,12 +131,15 @@ def build_report(episodes: Iterable[dict[str, Any]]) -> dict[str, Any]:
 
 
 def write_report(
-    out_dir: str | os.PathLike, episodes: Iterable[dict[str, Any]], plots: Sequence[str] = ()
+    out_dir: str | os.PathLike,
+    episodes: Iterable[dict[str, Any]],
+    plots: Sequence[str] = (),
+    episode_plots: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Write ``report.json`` and ``report.md`` into ``out_dir`` (created); return the report.
 
-    ``plots`` are file names (relative to ``out_dir``) the Markdown links to. Files are written
-    atomically (a reader never sees half a report)."""
+    ``plots`` are image files (relative to ``out_dir``) the Markdown shows, ``episode_plots``
+    ones it lists as links. Files are written atomically (a reader never sees half a report)."""
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -144,7 +147,7 @@ def write_report(
         raise ReportError(f"cannot create the report folder {out}: {exc}") from exc
     report = build_report(episodes)
     _write_atomic(out / REPORT_JSON, json.dumps(_finite(report), indent=2) + "\n")
-    _write_atomic(out / REPORT_MD, markdown(report, plots))
+    _write_atomic(out / REPORT_MD, markdown(report, plots, episode_plots))
     return report
 
 
@@ -163,7 +166,9 @@ def load_report(path: str | os.PathLike) -> dict[str, Any]:
 
 
 # -- Markdown ----------------------------------------------------------------------------------
-def markdown(report: dict[str, Any], plots: Sequence[str] = ()) -> str:
+def markdown(
+    report: dict[str, Any], plots: Sequence[str] = (), episode_plots: Sequence[str] = ()
+) -> str:
     """The report as Markdown tables: per speed, then per episode, then the plots."""
     summary = report["summary"]
     lines = [
@@ -219,9 +224,12 @@ def markdown(report: dict[str, Any], plots: Sequence[str] = ()) -> str:
                 f"- {e['take']} at {e['speed']:g}x, seed {e['seed']}: "
                 f"{_fmt(e['fall_time_s'], 2)} s, {e['fall_reason']}"
             )
-    if plots:
+    if plots or episode_plots:
         lines += ["", "## Plots", ""]
         lines += [f"![{Path(p).stem}]({p})" for p in plots]
+    if episode_plots:
+        lines += ["", "CoM and measured CoP against the support polygon, per episode:", ""]
+        lines += [f"- [{Path(p).stem}]({p})" for p in episode_plots]
     return "\n".join(lines) + "\n"
 
 

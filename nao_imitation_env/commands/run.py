@@ -1,0 +1,156 @@
+"""``nao-imitate run``: imitate one take in closed loop on the simulated NAO; print the metrics."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+
+HELP = (
+    "imitate one MVNX take (default: the bundled both_arms_raise demo) in closed loop on the "
+    "simulated NAO and print the metrics; exit status 1 if it fell"
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "take", nargs="?", default=None, help="MVNX file (default: mocap/demo/both_arms_raise.mvnx)"
+    )
+    parser.add_argument("--speed", type=float, default=1.0, help="playback speed, 0.5 to 3")
+    parser.add_argument("--seed", type=int, default=0, help="seed of start offsets, pushes, noise")
+    parser.add_argument("--policy", default="none", help="'none' or an SB3 residual policy file")
+    parser.add_argument("--viewer", action="store_true", help="watch in MuJoCo's viewer (display)")
+    parser.add_argument("--video", metavar="OUT.mp4", help="render the robot beside the human")
+    parser.add_argument("--json", action="store_true", help="print the episode record as JSON")
+
+
+def format_record(r: dict) -> str:
+    """The episode record as text for a person."""
+
+    def mm(name: str) -> str:
+        return "–" if r[name] is None else f"{r[name]:.1f} mm"
+
+    verdict = (
+        f"FELL at {r['fall_time_s']:.2f} s ({r['fall_reason']})"
+        if r["fell"]
+        else f"no fall in {r['duration_s']:.2f} s"
+    )
+    joint = "–" if r["joint_rmse_deg"] is None else f"{r['joint_rmse_deg']:.2f} deg"
+    step = (
+        "–"
+        if r["step_ms_median"] is None
+        else f"median {r['step_ms_median']:.2f} ms, p99 {r['step_ms_p99']:.2f} ms"
+    )
+    return "\n".join(
+        [
+            f"{r['take']} at {r['speed']:g}x, seed {r['seed']}, policy {r['policy']}: {verdict}",
+            f"  hand error         {mm('hand_error_mm')}",
+            f"  swing foot error   {mm('foot_error_mm')}",
+            f"  joint RMSE         {joint}",
+            f"  CoM error          {mm('com_error_mm')}",
+            f"  min ZMP margin     {mm('zmp_margin_min_mm')} (measured CoP to support edge)",
+            f"  controller step    {step}",
+            f"  limit violations   {r['limit_violations']} "
+            f"(safety layer clamped {r['clamped_count']} of {r['ticks']} commands)",
+        ]
+    )
+
+
+def _check_display() -> None:
+    from nao_imitation_env.errors import NaoImitationError
+
+    if platform.system() == "Linux" and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        raise NaoImitationError(
+            "--viewer needs a display (DISPLAY is not set); use --video OUT.mp4 to render "
+            "offscreen instead"
+        )
+
+
+def main(args: argparse.Namespace) -> int:
+    from nao_imitation_env.errors import NaoImitationError
+
+    if not math.isfinite(args.speed) or not 0.5 <= args.speed <= 3.0:
+        raise NaoImitationError(f"--speed {args.speed}: must be between 0.5 and 3")
+    if args.viewer:
+        _check_display()
+    if args.video:
+        from nao_imitation_env.evaluation.video import prefer_headless_gl
+
+        prefer_headless_gl()  # before MuJoCo is imported
+
+    from nao_imitation_env.evaluation.episode import RealTimePacer, run_episode
+    from nao_imitation_env.evaluation.takes import DEFAULT_TAKE, resolve_takes
+
+    take = resolve_takes([args.take or DEFAULT_TAKE])[0]
+    policy = None if args.policy == "none" else args.policy
+    hooks = _Hooks(video_path=args.video, viewer=args.viewer, pacer_cls=RealTimePacer)
+    try:
+        record = run_episode(take, args.speed, args.seed, policy, on_tick=hooks)
+    finally:
+        hooks.close()
+    print(json.dumps(record, indent=2) if args.json else format_record(record))
+    if args.video and not args.json:
+        print(f"video: {args.video} ({hooks.video_frames} frames)")
+    return 1 if record["fell"] or record["limit_violations"] else 0
+
+
+class _Hooks:
+    """Per-tick video frames and viewer updates for ``run``."""
+
+    def __init__(self, video_path: str | None, viewer: bool, pacer_cls) -> None:
+        self.video_path = video_path
+        self.want_viewer = viewer
+        self.pacer_cls = pacer_cls
+        self.video = None
+        self.viewer = None
+        self.figure = None
+        self.pacer = None
+        self.video_frames = 0
+
+    def __call__(self, loop) -> None:
+        robot_xy = loop.truth.com_world_m[:2]
+        if self.video_path:
+            if self.video is None:
+                from nao_imitation_env.evaluation.video import VideoRecorder
+
+                self.video = VideoRecorder(
+                    loop.sim.model, self.video_path, loop.sim.control_period_s
+                )
+            self.video.add(loop.sim.data, loop.frame, robot_xy)
+            self.video_frames = self.video.frames
+        if self.want_viewer:
+            self._update_viewer(loop, robot_xy)
+
+    def _update_viewer(self, loop, robot_xy) -> None:
+        if self.viewer is None:
+            import mujoco.viewer
+
+            from nao_imitation_env.errors import NaoImitationError
+
+            try:
+                self.viewer = mujoco.viewer.launch_passive(loop.sim.model, loop.sim.data)
+            except Exception as exc:
+                raise NaoImitationError(f"--viewer: cannot open MuJoCo's viewer: {exc}") from exc
+            self.pacer = self.pacer_cls(loop.sim.control_period_s)
+        if not self.viewer.is_running():
+            return  # closed by the user: the episode finishes without it
+        if loop.frame is not None and self.figure is None:
+            from nao_imitation_env.evaluation.video import StickFigure
+
+            self.figure = StickFigure(loop.frame, robot_xy)
+        with self.viewer.lock():
+            self.viewer.user_scn.ngeom = 0
+            if self.figure is not None and loop.frame is not None:
+                self.figure.add_to_scene(self.viewer.user_scn, loop.frame)
+        self.viewer.sync()
+        self.pacer.wait()
+
+    def close(self) -> None:
+        if self.video is not None:
+            self.video.close()
+        if self.viewer is not None:
+            self.viewer.close()

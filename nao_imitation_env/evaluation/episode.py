@@ -1,0 +1,281 @@
+"""One episode of closed-loop imitation in simulation, and the loop the Gymnasium env steps.
+
+Per control tick (period T, 20 ms at 50 Hz), top to bottom::
+
+    frame   = source.latest(t)                       # TakeSource: the take at speed s
+    state   = sim.read_state()                       # encoders, IMU, FSRs (no ground truth)
+    command = controller.step(frame, state, residual_com_m)
+    command = safety.filter(command.q_cmd_rad, t, new_reference=frame is new)
+    sim.send(command); sim.wait_next_tick()          # physics: T / dt steps
+    metrics.add(sim.ground_truth(), what the controller aimed at)
+
+The take starts after ``settle_s`` of holding ``stand`` (through the safety layer), so the seeded
+start offsets have died out when imitation begins. The episode ends with the take or at the
+first fall. Nothing in the loop but the metrics reads the ground truth.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
+from nao_imitation_env.evaluation.metrics import EpisodeMetrics
+from nao_imitation_env.human.frame import HumanFrame
+from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.human.source import TakeSource
+from nao_imitation_env.human.take import Take
+from nao_imitation_env.robot.model import NaoModel
+from nao_imitation_env.transport.mujoco_sim import (
+    GroundTruth,
+    MujocoTransport,
+    Perturbations,
+    SensorNoise,
+)
+
+#: A residual policy: given the running loop (its last state, controller info, frame), the
+#: residual CoM offset (2,) m for the next step, or None for none.
+ResidualPolicy = Callable[["ClosedLoop"], "np.ndarray | None"]
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """How an episode is simulated.
+
+    Attributes:
+        control_rate_hz: control ticks per second (50 as ALMotion; 100 as the DCM).
+        settle_s: seconds of holding ``stand`` before the take starts.
+        perturbations: what the seed randomises (start offsets, pushes); default
+            :meth:`Perturbations.evaluation`.
+        noise: sensor noise; default :meth:`SensorNoise.small`.
+        safety: the safety layer's margins and watchdog.
+    """
+
+    control_rate_hz: float = 50.0
+    settle_s: float = 0.5
+    perturbations: Perturbations = field(default_factory=Perturbations.evaluation)
+    noise: SensorNoise = field(default_factory=SensorNoise.small)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+
+
+def _metric_targets(info: Any) -> dict[str, Any]:
+    """What :meth:`EpisodeMetrics.add` needs from the controller's ``last`` step info."""
+    if info is None:
+        return {}
+    swing_target = getattr(info, "swing_foot_target_world_m", None)
+    return {
+        "hand_targets_world_m": getattr(info, "hand_targets_world_m", None),
+        "swing_foot_target_world_m": swing_target,
+        "swing_side": getattr(info, "swing_side", None) if swing_target is not None else None,
+        "q_human_rad": getattr(info, "q_human_rad", None),
+        "com_ref_world_m": getattr(info, "com_ref_world_m", None),
+        "zmp_ref_world_m": getattr(info, "zmp_ref_world_m", None),
+        "step_ms": getattr(info, "step_ms", None),
+    }
+
+
+class ClosedLoop:
+    """The simulated imitation loop of one take (see the module docstring).
+
+    Build it, call :meth:`reset`, then :meth:`tick` until :attr:`done`. ``residual_com_m`` is
+    the policy's (2,) correction to the CoM reference, support frame, m (None: the analytic
+    controller alone).
+    """
+
+    def __init__(
+        self,
+        take: Take,
+        speed: float = 1.0,
+        seed: int = 0,
+        nao: NaoModel | None = None,
+        config: EpisodeConfig | None = None,
+        record_trace: bool = False,
+    ) -> None:
+        from nao_imitation_env.control.controller import Controller, ControllerConfig
+
+        self.config = config or EpisodeConfig()
+        self.nao = nao or NaoModel.load()
+        self.take = take
+        self.speed = float(speed)
+        self.seed = int(seed)
+        self.record_trace = record_trace
+        self.sim = MujocoTransport(
+            self.nao,
+            control_rate_hz=self.config.control_rate_hz,
+            seed=self.seed,
+            perturbations=self.config.perturbations,
+            noise=self.config.noise,
+        )
+        self.controller = Controller(
+            self.nao, config=ControllerConfig(control_rate_hz=self.config.control_rate_hz)
+        )
+        self.safety = SafetyLayer(
+            self.sim.control_period_s, self.nao.stand_joints_rad(), self.config.safety
+        )
+        self.source: TakeSource | None = None
+        self.metrics: EpisodeMetrics | None = None
+        self.state = None
+        self.frame: HumanFrame | None = None
+        self.truth: GroundTruth | None = None
+        self._last_frame_time_s: float | None = None
+
+    # -- the loop ------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> None:
+        """Start pose (seeded offsets), settle on ``stand``, then start the take."""
+        if seed is not None:
+            self.seed = int(seed)
+        sim, safety = self.sim, self.safety
+        state = sim.reset(seed=self.seed)
+        safety.reset(state.q_rad, state.time_s)
+        stand = self.nao.stand_joints_rad()
+        for _ in range(round(self.config.settle_s / sim.control_period_s)):
+            sim.send(safety.filter(stand, sim.time_s, new_reference=True))
+            sim.wait_next_tick()
+        self.state = sim.read_state()
+        self.controller.reset(self.state)
+        self.source = TakeSource(self.take, self.speed, start_s=sim.time_s)
+        self.metrics = EpisodeMetrics(
+            sim.control_period_s,
+            start_time_s=sim.time_s,
+            q_start_cmd_rad=safety.last_command_rad,
+            record_trace=self.record_trace,
+        )
+        self.truth = sim.ground_truth()
+        self.frame = None
+        self._last_frame_time_s = None
+
+    def tick(self, residual_com_m: np.ndarray | None = None) -> GroundTruth:
+        """One control tick; returns the ground truth after it (for metrics and rewards)."""
+        sim, source = self.sim, self.source
+        if source is None or self.metrics is None:
+            raise RuntimeError("ClosedLoop.reset() must come first")
+        now = sim.time_s
+        frame = source.latest(now)
+        fresh = frame is not None and frame.time_s != self._last_frame_time_s
+        if fresh:
+            self._last_frame_time_s = frame.time_s
+        self.frame = frame
+
+        command = self.controller.step(frame, self.state, residual_com_m=residual_com_m)
+        safe = self.safety.filter(
+            command.q_cmd_rad, now, new_reference=fresh, stiffness=command.stiffness
+        )
+        sim.send(safe)
+        sim.wait_next_tick()
+
+        self.state = sim.read_state()
+        self.truth = sim.ground_truth()
+        self.metrics.add(
+            self.truth, q_cmd_rad=safe.q_cmd_rad, **_metric_targets(self.controller.last)
+        )
+        return self.truth
+
+    @property
+    def done(self) -> bool:
+        """The take has ended or the robot has fallen."""
+        if self.source is None or self.metrics is None:
+            return True
+        return self.metrics.fell or self.source.finished(self.sim.time_s)
+
+    def result(self, take_name: str, policy_name: str) -> dict[str, Any]:
+        """The episode record of ``report.json`` (EPISODE_FIELDS, then diagnostics)."""
+        metrics = self.metrics.result()
+        return {
+            "take": take_name,
+            "speed": self.speed,
+            "seed": self.seed,
+            "policy": policy_name,
+            **{k: metrics[k] for k in metrics if k not in ("ticks", "fall_reason")},
+            "fall_reason": metrics["fall_reason"],
+            "ticks": metrics["ticks"],
+            "clamped_count": self.safety.clamped_count,
+            "rejected_count": self.safety.rejected_count,
+            "stale_ticks": self.safety.stale_ticks,
+            "safety_limit_violations": self.safety.limit_violations,
+        }
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+def run_episode(
+    take_path: str | os.PathLike,
+    speed: float = 1.0,
+    seed: int = 0,
+    policy: ResidualPolicy | str | os.PathLike | None = None,
+    *,
+    nao: NaoModel | None = None,
+    config: EpisodeConfig | None = None,
+    plot_path: str | os.PathLike | None = None,
+    on_tick: Callable[[ClosedLoop], None] | None = None,
+) -> dict[str, Any]:
+    """Imitate one take in closed loop and return its metrics record (see :meth:`ClosedLoop.
+    result`).
+
+    Args:
+        take_path: an MVNX file; its stem names the episode.
+        speed: playback speed (0.5 to 3).
+        seed: seed of the start offsets, pushes and sensor noise.
+        policy: None (the analytic controller), a path to a trained SB3 policy, or a callable
+            ``policy(loop) -> residual_com_m``.
+        nao: a loaded model to reuse (loaded if None).
+        config: simulation settings.
+        plot_path: write the CoM/CoP-against-support-polygon plot of the episode here (PNG).
+        on_tick: called after every tick with the loop (video frames, a viewer).
+    """
+    take_path = Path(take_path)
+    take = read_mvnx(take_path)
+    policy_name = "none"
+    if policy is not None and not callable(policy):
+        from nao_imitation_env.evaluation.policy import load_policy
+
+        policy_name = str(policy)
+        policy = load_policy(policy)
+    elif policy is not None:
+        policy_name = getattr(policy, "name", type(policy).__name__)
+
+    loop = ClosedLoop(take, speed, seed, nao=nao, config=config, record_trace=plot_path is not None)
+    try:
+        loop.reset()
+        if on_tick is not None:
+            on_tick(loop)
+        while not loop.done:
+            residual = policy(loop) if policy is not None else None
+            loop.tick(residual)
+            if on_tick is not None:
+                on_tick(loop)
+        record = loop.result(take_path.stem, policy_name)
+        if plot_path is not None:
+            from nao_imitation_env.evaluation.plots import plot_episode
+
+            plot_episode(
+                loop.metrics.trace.arrays(),
+                plot_path,
+                title=f"{take_path.stem} at {speed:g}x, seed {seed}",
+                fall_time_s=record["fall_time_s"],
+            )
+        return record
+    finally:
+        loop.close()
+
+
+class RealTimePacer:
+    """Sleeps so that ticks of period ``period_s`` take at least real time (for a viewer)."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self._next = time.perf_counter()
+
+    def wait(self) -> None:
+        self._next += self.period_s
+        delay = self._next - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        else:
+            self._next = time.perf_counter()  # fell behind: do not try to catch up

@@ -1,0 +1,42 @@
+"""Where takes come from: the bundled synthetic demo takes and the files a user names."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+
+from nao_imitation_env.errors import NaoImitationError
+from nao_imitation_env.robot.constants import MODELS_DIR
+
+#: The project's own synthetic takes (``mocap/demo``, next to ``models/``).
+DEMO_TAKES_DIR = MODELS_DIR.parent / "mocap" / "demo"
+#: The take ``nao-imitate run`` plays when none is named.
+DEFAULT_TAKE = DEMO_TAKES_DIR / "both_arms_raise.mvnx"
+
+
+class TakeNotFoundError(NaoImitationError):
+    """A named take file or folder does not exist or holds no MVNX file."""
+
+
+def bundled_takes() -> list[Path]:
+    """The synthetic demo takes, sorted by name."""
+    return sorted(DEMO_TAKES_DIR.glob("*.mvnx"))
+
+
+def resolve_takes(names: Iterable[str | os.PathLike]) -> list[Path]:
+    """MVNX files from file and folder names (a folder stands for its ``*.mvnx``), in order,
+    without duplicates. Raises :class:`TakeNotFoundError` naming the first bad entry."""
+    out: list[Path] = []
+    for name in names:
+        path = Path(name)
+        if path.is_dir():
+            found = sorted(path.glob("*.mvnx"))
+            if not found:
+                raise TakeNotFoundError(f"{path}: folder has no .mvnx takes")
+        elif path.is_file():
+            found = [path]
+        else:
+            raise TakeNotFoundError(f"{path}: no such take file or folder")
+        out.extend(p for p in found if p not in out)
+    return out
