@@ -145,3 +145,23 @@ def test_real_take_com_maps_between_the_robot_feet(real_takes_dir):
     assert not np.any(out.degenerate)
     # Bending forward at the hips moves the hips back: the CoM target moves, it is not frozen.
     assert np.ptp(out.forward_robot_m) > 0.005
+
+
+def test_one_frame_and_batch_agree():
+    # Single frames take a float path, batches a numpy path: same numbers.
+    rng = np.random.default_rng(5)
+    n = 200
+    com = rng.uniform(-0.3, 0.3, (n, 2))
+    left, right = rng.uniform(-0.2, 0.2, (n, 2)), rng.uniform(-0.2, 0.2, (n, 2))
+    left_r, right_r = rng.uniform(-0.1, 0.1, (n, 2)), rng.uniform(-0.1, 0.1, (n, 2))
+    right[:5] = left[:5]  # some coincident human feet
+    for clip in (True, False):
+        batch = retarget_com(com, left, right, left_r, right_r, human_extent=HUMAN, clip=clip)
+        for k in range(n):
+            one = retarget_com(
+                com[k], left[k], right[k], left_r[k], right_r[k], human_extent=HUMAN, clip=clip
+            )
+            np.testing.assert_allclose(one.com_robot_m, batch.com_robot_m[k], atol=1e-12)
+            assert float(one.offset) == pytest.approx(float(batch.offset[k]), abs=1e-12)
+            assert float(one.forward_offset) == pytest.approx(float(batch.forward_offset[k]))
+            assert bool(one.degenerate) == bool(batch.degenerate[k])

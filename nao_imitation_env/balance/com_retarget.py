@@ -34,6 +34,7 @@ pose), ``Delta_R(t) = alpha Delta_H(t)``, ``base_R(t) = base_R(0) + Delta_R(t)``
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -158,6 +159,15 @@ def retarget_com(
 
     Human points: MVN world (x, y[, z]); robot ankles: (x, y[, z]) in the output frame.
     """
+    points = (
+        com_human_m,
+        left_ankle_human_m,
+        right_ankle_human_m,
+        left_ankle_robot_m,
+        right_ankle_robot_m,
+    )
+    if all(np.ndim(p) == 1 and len(p) in (2, 3) for p in points):
+        return _retarget_one(points, human_extent, robot_extent, clip)
     com_h = _xy(com_human_m, "com_human_m")
     left_h = _xy(left_ankle_human_m, "left_ankle_human_m")
     right_h = _xy(right_ankle_human_m, "right_ankle_human_m")
@@ -178,6 +188,42 @@ def retarget_com(
     com_r = left_r + o[..., None] * across_r + d_r[..., None] * forward_r
     return CoMRetarget(
         com_robot_m=com_r,
+        offset=np.asarray(o),
+        forward_offset=np.asarray(o_fwd),
+        forward_robot_m=np.asarray(d_r),
+        degenerate=np.asarray(degenerate),
+    )
+
+
+def _retarget_one(
+    points: tuple, human_extent: FootExtent, robot_extent: FootExtent, clip: bool
+) -> CoMRetarget:
+    """:func:`retarget_com` for one frame, on floats (numpy overhead dominates on 2-vectors)."""
+    (cx, cy), (lx, ly), (rx, ry), (lrx, lry), (rrx, rry) = (
+        (float(p[0]), float(p[1])) for p in points
+    )
+    ux, uy = rx - lx, ry - ly
+    length_sq = ux * ux + uy * uy
+    degenerate = not length_sq > MIN_FOOT_DISTANCE_M**2
+    if degenerate:
+        o, d_r, o_fwd = (
+            0.5,
+            0.0,
+            (human_extent.back_m / (human_extent.forward_m + human_extent.back_m)),
+        )
+    else:
+        o = ((cx - lx) * ux + (cy - ly) * uy) / length_sq
+        length = math.sqrt(length_sq)
+        d_h = ((cx - lx) * -uy + (cy - ly) * ux) / length  # along n = rot90(u)
+        o_fwd = (d_h + human_extent.back_m) / (human_extent.forward_m + human_extent.back_m)
+        if clip:
+            o, o_fwd = min(max(o, 0.0), 1.0), min(max(o_fwd, 0.0), 1.0)
+        d_r = o_fwd * (robot_extent.forward_m + robot_extent.back_m) - robot_extent.back_m
+    ax, ay = rrx - lrx, rry - lry
+    length_r = math.hypot(ax, ay)
+    fx, fy = (-ay / length_r, ax / length_r) if length_r > MIN_FOOT_DISTANCE_M else (0.0, 0.0)
+    return CoMRetarget(
+        com_robot_m=np.array([lrx + o * ax + d_r * fx, lry + o * ay + d_r * fy]),
         offset=np.asarray(o),
         forward_offset=np.asarray(o_fwd),
         forward_robot_m=np.asarray(d_r),

@@ -61,8 +61,8 @@ import numpy as np
 
 from nao_imitation_env.balance.errors import BalanceInputError
 from nao_imitation_env.balance.halfplanes import project_to_halfplanes
-from nao_imitation_env.balance.lipm import GRAVITY_M_S2, lipm_step, natural_frequency
-from nao_imitation_env.balance.planar import as_pose, rotation
+from nao_imitation_env.balance.lipm import GRAVITY_M_S2, natural_frequency
+from nao_imitation_env.balance.planar import as_pose
 from nao_imitation_env.balance.preview import preview_gains
 from nao_imitation_env.balance.support_polygon import SupportPolygon
 
@@ -176,11 +176,21 @@ class BalanceOutput:
     preview_used: bool = False
 
 
-def _vector2(value: np.ndarray, name: str) -> np.ndarray:
+def _pair(value: np.ndarray, name: str) -> tuple[float, float]:
+    """``value`` as two floats (may be NaN); raises unless it has shape (2,)."""
+    if isinstance(value, np.ndarray) and value.shape == (2,):
+        return float(value[0]), float(value[1])
     arr = np.asarray(value, dtype=float)
     if arr.shape != (2,):
         raise BalanceInputError(f"{name} must be an (x, y) array of shape (2,), got {arr.shape}")
-    return arr
+    return float(arr[0]), float(arr[1])
+
+
+def _finite_pair(value: np.ndarray, name: str) -> tuple[float, float]:
+    x, y = _pair(value, name)
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise BalanceInputError(f"{name} must be finite, got {[x, y]}")
+    return x, y
 
 
 class BalanceFilter:
@@ -195,55 +205,55 @@ class BalanceFilter:
         self.reset()
 
     # -- state --------------------------------------------------------------------------------
+    # The hot path works on plain floats: numpy's per-call overhead dominates on 2-vectors.
     def reset(
         self, com_m: np.ndarray | None = None, com_velocity_m_s: np.ndarray | None = None
     ) -> None:
         """Forget the state. With ``com_m`` the filter starts there (velocity default zero);
         without it, at the first tick's reference projected into the polygon."""
-        self._com: np.ndarray | None = None
-        self._vel = np.zeros(2)
+        com = vel = None
         if com_m is not None:
-            com = _vector2(com_m, "com_m")
-            if not np.all(np.isfinite(com)):
-                raise BalanceInputError(f"reset com_m must be finite, got {com.tolist()}")
-            self._com = com.copy()
+            com = _finite_pair(com_m, "reset com_m")
         if com_velocity_m_s is not None:
-            vel = _vector2(com_velocity_m_s, "com_velocity_m_s")
-            if not np.all(np.isfinite(vel)):
-                raise BalanceInputError(f"reset com_velocity_m_s must be finite: {vel.tolist()}")
-            self._vel = vel.copy()
-        self._last_valid_ref: np.ndarray | None = None
-        self._prev_target: np.ndarray | None = None
+            vel = _finite_pair(com_velocity_m_s, "reset com_velocity_m_s")
+        self._com: tuple[float, float] | None = com
+        self._vel: tuple[float, float] = vel if vel is not None else (0.0, 0.0)
+        self._last_valid_ref: tuple[float, float] | None = None
+        self._prev_target: tuple[float, float] | None = None
         self._dt_prev = 0.0
 
     @property
     def com_m(self) -> np.ndarray | None:
         """CoM of the next tick (None before the first step)."""
-        return None if self._com is None else self._com.copy()
+        return None if self._com is None else np.array(self._com)
 
     @property
     def com_velocity_m_s(self) -> np.ndarray:
         """CoM velocity of the next tick."""
-        return self._vel.copy()
+        return np.array(self._vel)
 
     @property
     def dcm_m(self) -> np.ndarray | None:
         """DCM of the next tick, ``com + com_velocity / omega`` (None before the first step);
         what :class:`~nao_imitation_env.balance.support_phase.LiftOffGate` checks."""
-        return None if self._com is None else self._com + self._vel / self.omega_rad_s
+        if self._com is None:
+            return None
+        w = self.omega_rad_s
+        return np.array([self._com[0] + self._vel[0] / w, self._com[1] + self._vel[1] / w])
 
     def change_frame(self, old_frame_in_new: np.ndarray) -> None:
         """Re-express the state in a new frame; ``old_frame_in_new`` is the planar pose
         (x_m, y_m, yaw_rad) of the frame used so far, in the new frame."""
-        pose = as_pose(old_frame_in_new, "old_frame_in_new")
-        rot = rotation(pose[2])
-        if self._com is not None:
-            self._com = rot @ self._com + pose[:2]
-        self._vel = rot @ self._vel
-        if self._last_valid_ref is not None:
-            self._last_valid_ref = rot @ self._last_valid_ref + pose[:2]
-        if self._prev_target is not None:
-            self._prev_target = rot @ self._prev_target + pose[:2]
+        x, y, yaw = (float(v) for v in as_pose(old_frame_in_new, "old_frame_in_new"))
+        c, s = math.cos(yaw), math.sin(yaw)
+
+        def point(p: tuple[float, float] | None) -> tuple[float, float] | None:
+            return None if p is None else (c * p[0] - s * p[1] + x, s * p[0] + c * p[1] + y)
+
+        self._com = point(self._com)
+        self._vel = (c * self._vel[0] - s * self._vel[1], s * self._vel[0] + c * self._vel[1])
+        self._last_valid_ref = point(self._last_valid_ref)
+        self._prev_target = point(self._prev_target)
 
     # -- one tick -----------------------------------------------------------------------------
     def step(
@@ -268,6 +278,7 @@ class BalanceFilter:
             preview_m: (M, 2) references of the next M ticks (recordings); enables preview mode.
         """
         cfg = self.config
+        # Validate everything before touching the state, so a bad call changes nothing.
         dt = float(dt_s)
         if not (math.isfinite(dt) and 0.0 < dt <= cfg.max_dt_s):
             raise BalanceInputError(f"dt_s must be in (0, {cfg.max_dt_s}] s, got {dt_s!r}")
@@ -278,83 +289,91 @@ class BalanceFilter:
         window = None if preview_m is None else np.asarray(preview_m, dtype=float)
         if window is not None and (window.ndim != 2 or window.shape[1] != 2):
             raise BalanceInputError(f"preview_m must be (M, 2) references, got {window.shape}")
-        omega = self.omega_rad_s
+        rx, ry = _pair(com_reference_m, "com_reference_m")
+        dx, dy, rejected, clipped = self._bounded_residual(residual_m)
+        w = self.omega_rad_s
+        w2 = w * w
 
         # 1. Reference: hold over invalid input, add the bounded residual, project.
-        ref = _vector2(com_reference_m, "com_reference_m")
-        held = not bool(np.all(np.isfinite(ref)))
+        held = not (math.isfinite(rx) and math.isfinite(ry))
         if held:
             if self._last_valid_ref is not None:
-                ref = self._last_valid_ref
+                rx, ry = self._last_valid_ref
             elif self._com is not None:
-                ref = self._com
+                rx, ry = self._com
             else:
-                ref = (target_polygon or polygon).centroid_m
+                rx, ry = (target_polygon or polygon)._centroid_xy()
         else:
-            self._last_valid_ref = ref.copy()
-        residual, rejected, clipped = self._bounded_residual(residual_m)
-        wanted = ref + residual
-
+            self._last_valid_ref = (rx, ry)
+        wx, wy = rx + dx, ry + dy
         zmp_poly = polygon.shrink(cfg.zmp_margin_m)
         dcm_poly = polygon.shrink(max(cfg.zmp_margin_m, cfg.com_margin_m))
-        target = self._project_reference(wanted, dcm_poly, target_polygon)
-        projected = bool(np.any(np.abs(target - wanted) > 1e-12))
+        if target_polygon is None:
+            tx, ty = dcm_poly.project_xy(wx, wy)
+        else:
+            tx, ty = target_polygon.shrink(cfg.transfer_margin_m).project_xy(wx, wy)
+            tx, ty = dcm_poly.project_xy(tx, ty)
+        projected = abs(tx - wx) > 1e-12 or abs(ty - wy) > 1e-12
 
         if self._com is None:
-            self._com = dcm_poly.project(target)
-            self._vel = np.zeros(2)
-        com, vel = self._com, self._vel
+            self._com, self._vel = dcm_poly.project_xy(tx, ty), (0.0, 0.0)
+        (cx, cy), (vx, vy) = self._com, self._vel
 
         # Viability: the DCM must be in D, else no ZMP in Z can keep it bounded.
-        dcm = com + vel / omega
-        state_reset = not dcm_poly.contains(dcm, _INSIDE_TOL_M)
+        xx, xy = cx + vx / w, cy + vy / w
+        state_reset = not dcm_poly.contains_xy(xx, xy, _INSIDE_TOL_M)
         if state_reset:
-            dcm = dcm_poly.project(dcm)
-            vel = omega * (dcm - com)
+            xx, xy = dcm_poly.project_xy(xx, xy)
+            vx, vy = w * (xx - cx), w * (xy - cy)
 
         # 2. Desired ZMP.
         preview_used = window is not None
         if preview_used:
-            zmp_des = self._preview_zmp(com, vel, target, residual, window, dcm_poly,
-                                        target_polygon, dt)  # fmt: skip
+            px, py = self._preview_zmp(cx, cy, vx, vy, tx, ty, dx, dy, window, dcm_poly,
+                                       target_polygon, dt)  # fmt: skip
         else:
             wn = cfg.tracking_frequency_rad_s
-            ref_vel = self._reference_velocity(target, held)
-            acc_des = wn * wn * (target - com) + 2.0 * wn * (ref_vel - vel)
-            zmp_des = com - acc_des / (omega * omega)
-        self._prev_target = None if held else target
+            fx, fy = self._reference_velocity(tx, ty, held)
+            ax = wn * wn * (tx - cx) + 2.0 * wn * (fx - vx)
+            ay = wn * wn * (ty - cy) + 2.0 * wn * (fy - vy)
+            px, py = cx - ax / w2, cy - ay / w2
+        self._prev_target = None if held else (tx, ty)
         self._dt_prev = dt
 
         # 3. Clamp into Z.
-        zmp = zmp_poly.project(zmp_des)
-        zmp_clamped = bool(np.any(np.abs(zmp - zmp_des) > 1e-12))
+        zx, zy = zmp_poly.project_xy(px, py)
+        zmp_clamped = abs(zx - px) > 1e-12 or abs(zy - py) > 1e-12
 
         # 4. DCM guard: keep xi+ = p + e^(omega dt) (xi - p) inside D, i.e. with
         #    g = e^(omega dt) - 1: -A_D p <= (b_D - (1 + g) A_D xi) / g, and p in Z.
-        growth = math.exp(omega * dt) - 1.0
-        normals, offsets = dcm_poly.normals, dcm_poly.offsets_m
-        guard = bool(np.any(normals @ (dcm + growth * (dcm - zmp)) > offsets + _INSIDE_TOL_M))
+        growth = math.exp(w * dt) - 1.0
+        guard = not dcm_poly.contains_xy(
+            xx + growth * (xx - zx), xy + growth * (xy - zy), _INSIDE_TOL_M
+        )
         if guard:
+            normals, offsets = dcm_poly.normals, dcm_poly.offsets_m
             rows = np.concatenate([zmp_poly.normals, -normals])
             bounds = np.concatenate(
-                [zmp_poly.offsets_m, (offsets - (1.0 + growth) * (normals @ dcm)) / growth]
+                [zmp_poly.offsets_m, (offsets - (1.0 + growth) * (normals @ (xx, xy))) / growth]
             )
-            safe = project_to_halfplanes(zmp_des, rows, bounds, _INSIDE_TOL_M)
+            safe = project_to_halfplanes(np.array([px, py]), rows, bounds, _INSIDE_TOL_M)
             # Empty only if D is not inside Z (a polygon smaller than its margins): ZMP under xi.
-            zmp = safe if safe is not None else zmp_poly.project(dcm)
+            zx, zy = (float(safe[0]), float(safe[1])) if safe is not None else (
+                zmp_poly.project_xy(xx, xy))  # fmt: skip
 
-        # 5. Output this tick and advance exactly.
-        acc = (omega * omega) * (com - zmp)
-        com_next, vel_next = lipm_step(com, vel, zmp, dt, omega)
+        # 5. Output this tick and advance exactly (ZMP held over dt).
+        ch, sh = math.cosh(w * dt), math.sinh(w * dt)
+        ex, ey = cx - zx, cy - zy
+        nx, ny = zx + ex * ch + vx * sh / w, zy + ey * ch + vy * sh / w
         out = BalanceOutput(
-            com_m=com.copy(),
-            com_velocity_m_s=vel.copy(),
-            com_acceleration_m_s2=acc,
-            zmp_m=zmp,
-            dcm_m=dcm.copy(),
-            com_next_m=com_next.copy(),
-            reference_m=target.copy(),
-            residual_m=residual,
+            com_m=np.array([cx, cy]),
+            com_velocity_m_s=np.array([vx, vy]),
+            com_acceleration_m_s2=np.array([w2 * ex, w2 * ey]),
+            zmp_m=np.array([zx, zy]),
+            dcm_m=np.array([xx, xy]),
+            com_next_m=np.array([nx, ny]),
+            reference_m=np.array([tx, ty]),
+            residual_m=np.array([dx, dy]),
             reference_held=held,
             residual_rejected=rejected,
             residual_clipped=clipped,
@@ -365,63 +384,66 @@ class BalanceFilter:
             polygon_collapsed=zmp_poly.collapsed or dcm_poly.collapsed,
             preview_used=preview_used,
         )
-        self._com, self._vel = com_next, vel_next
+        self._com = (nx, ny)
+        self._vel = (w * ex * sh + vx * ch, w * ey * sh + vy * ch)
         return out
 
     # -- pieces -------------------------------------------------------------------------------
-    def _bounded_residual(self, residual_m: np.ndarray | None) -> tuple[np.ndarray, bool, bool]:
+    def _bounded_residual(self, residual_m: np.ndarray | None) -> tuple[float, float, bool, bool]:
+        """(dx, dy, rejected, clipped): the residual clipped per axis; zero if not finite."""
         if residual_m is None:
-            return np.zeros(2), False, False
-        res = _vector2(residual_m, "residual_m")
-        if not np.all(np.isfinite(res)):
-            return np.zeros(2), True, False
+            return 0.0, 0.0, False, False
+        dx, dy = _pair(residual_m, "residual_m")
+        if not (math.isfinite(dx) and math.isfinite(dy)):
+            return 0.0, 0.0, True, False
         bound = self.config.residual_bound_m
-        out = np.clip(res, -bound, bound)
-        return out, False, bool(np.any(out != res))
+        cx, cy = min(max(dx, -bound), bound), min(max(dy, -bound), bound)
+        return cx, cy, False, (cx != dx or cy != dy)
 
-    def _project_reference(
-        self, wanted: np.ndarray, dcm_poly: SupportPolygon, target_polygon: SupportPolygon | None
-    ) -> np.ndarray:
-        """Projection of (..., 2) references onto the region the CoM may settle in."""
-        if target_polygon is None:
-            return dcm_poly.project(wanted)
-        inside_target = target_polygon.shrink(self.config.transfer_margin_m).project(wanted)
-        return dcm_poly.project(inside_target)
-
-    def _reference_velocity(self, target: np.ndarray, held: bool) -> np.ndarray:
+    def _reference_velocity(self, tx: float, ty: float, held: bool) -> tuple[float, float]:
         cfg = self.config
         if not cfg.velocity_feedforward or held or self._prev_target is None:
-            return np.zeros(2)
-        vel = (target - self._prev_target) / self._dt_prev
-        speed = math.hypot(vel[0], vel[1])
+            return 0.0, 0.0
+        fx = (tx - self._prev_target[0]) / self._dt_prev
+        fy = (ty - self._prev_target[1]) / self._dt_prev
+        speed = math.hypot(fx, fy)
         if speed > cfg.max_reference_speed_m_s:
-            vel = vel * (cfg.max_reference_speed_m_s / speed)
-        return vel
+            scale = cfg.max_reference_speed_m_s / speed
+            fx, fy = fx * scale, fy * scale
+        return fx, fy
 
     def _preview_zmp(
         self,
-        com: np.ndarray,
-        vel: np.ndarray,
-        target: np.ndarray,
-        residual: np.ndarray,
+        cx: float,
+        cy: float,
+        vx: float,
+        vy: float,
+        tx: float,
+        ty: float,
+        dx: float,
+        dy: float,
         window: np.ndarray,
         dcm_poly: SupportPolygon,
         target_polygon: SupportPolygon | None,
         dt: float,
-    ) -> np.ndarray:
+    ) -> tuple[float, float]:
         cfg = self.config
         n = max(1, round(cfg.preview_horizon_s / dt))
         gains = preview_gains(
             dt, self.omega_rad_s, n, cfg.preview_zmp_weight, cfg.preview_terminal_weight
         )
         refs = np.empty((n + 1, 2))
-        refs[0] = target
+        refs[0] = (tx, ty)
         count = min(window.shape[0], n)
-        refs[1 : count + 1] = window[:count] + residual
+        refs[1 : count + 1] = window[:count] + (dx, dy)
         # Forward-fill rejected rows and pad a short window with its last reference.
         bad = ~np.all(np.isfinite(refs[1 : count + 1]), axis=1)
         for i in np.flatnonzero(bad):
             refs[i + 1] = refs[i]
         refs[count + 1 :] = refs[count]
-        refs[1:] = self._project_reference(refs[1:], dcm_poly, target_polygon)
-        return gains.state_gain[0] * com + gains.state_gain[1] * vel + gains.reference_gain @ refs
+        if target_polygon is not None:
+            refs[1:] = target_polygon.shrink(cfg.transfer_margin_m).project(refs[1:])
+        refs[1:] = dcm_poly.project(refs[1:])
+        kc, kv = float(gains.state_gain[0]), float(gains.state_gain[1])
+        p = gains.reference_gain @ refs
+        return kc * cx + kv * vx + float(p[0]), kc * cy + kv * vy + float(p[1])

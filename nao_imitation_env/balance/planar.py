@@ -24,6 +24,18 @@ def as_pose(pose: np.ndarray, name: str = "pose") -> np.ndarray:
     return arr
 
 
+def pose_tuple(pose: np.ndarray, name: str = "pose") -> tuple[float, float, float]:
+    """:func:`as_pose` as three floats (cheaper for a single pose)."""
+    if np.ndim(pose) != 1 or len(pose) != 3:
+        raise BalanceInputError(
+            f"{name} must be (x_m, y_m, yaw_rad), shape (3,), got {np.shape(pose)}"
+        )
+    x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
+        raise BalanceInputError(f"{name} must be finite, got {[x, y, yaw]}")
+    return x, y, yaw
+
+
 def rotation(yaw_rad: float) -> np.ndarray:
     """2x2 rotation matrix ``R(yaw)``."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)

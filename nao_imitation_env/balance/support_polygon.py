@@ -25,12 +25,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from nao_imitation_env.balance.errors import BalanceInputError
 from nao_imitation_env.balance.phase import SupportPhase
-from nao_imitation_env.balance.planar import as_pose, transform_points
+from nao_imitation_env.balance.planar import as_pose, pose_tuple, transform_points
 from nao_imitation_env.robot.constants import SOLE_X_M, SOLE_Y_LEFT_M
 
 #: Hull vertices closer than this (m) to the chord of their neighbours are dropped.
@@ -62,6 +63,9 @@ class SoleRectangle:
 
     def corners_m(self, side: str) -> np.ndarray:
         """(4, 2) corners in the ankle frame of the ``"left"`` or ``"right"`` foot, CCW."""
+        return np.array(self._corners(side))
+
+    def _corners(self, side: str) -> tuple[tuple[float, float], ...]:
         if side == "left":
             y0, y1 = self.y_min_m, self.y_max_m
         elif side == "right":
@@ -69,7 +73,7 @@ class SoleRectangle:
         else:
             raise BalanceInputError(f"side must be 'left' or 'right', got {side!r}")
         x0, x1 = self.x_min_m, self.x_max_m
-        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+        return ((x0, y0), (x1, y0), (x1, y1), (x0, y1))
 
 
 NAO_SOLE = SoleRectangle()
@@ -80,23 +84,28 @@ def convex_hull(points_m: np.ndarray) -> np.ndarray:
     repeated vertices or vertices within ``1e-9`` m of the chord of their neighbours. ``m`` is
     1 or 2 when the points are all coincident or collinear."""
     flat = np.asarray(points_m, dtype=float).reshape(-1, 2)
-    pts = sorted({(float(x), float(y)) for x, y in flat})
+    return np.array(_hull([(float(x), float(y)) for x, y in flat]), dtype=float).reshape(-1, 2)
+
+
+def _cross(o: tuple, a: tuple, b: tuple) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def _hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """:func:`convex_hull` on a list of (x, y) tuples (plain floats: faster for a few points)."""
+    pts = sorted(set(points))
     if len(pts) <= 2:
-        return np.array(pts, dtype=float).reshape(-1, 2)
-
-    def cross(o: tuple, a: tuple, b: tuple) -> float:
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
+        return pts
     # Exact orientation tests here: a tolerance would break the chain's ordering argument on
     # nearly vertical lines. Near-degenerate vertices are removed afterwards.
     lower: list[tuple[float, float]] = []
     for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0.0:
+        while len(lower) >= 2 and _cross(lower[-2], lower[-1], p) <= 0.0:
             lower.pop()
         lower.append(p)
     upper: list[tuple[float, float]] = []
     for p in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0.0:
+        while len(upper) >= 2 and _cross(upper[-2], upper[-1], p) <= 0.0:
             upper.pop()
         upper.append(p)
     hull = lower[:-1] + upper[:-1]
@@ -110,24 +119,29 @@ def convex_hull(points_m: np.ndarray) -> np.ndarray:
             a, b, c = hull[i - 1], hull[i], hull[(i + 1) % count]
             chord = math.hypot(c[0] - a[0], c[1] - a[1])
             short = math.hypot(b[0] - a[0], b[1] - a[1]) < _FLAT_M
-            if short or chord < _FLAT_M or abs(cross(a, b, c)) < _FLAT_M * chord:
+            if short or chord < _FLAT_M or abs(_cross(a, b, c)) < _FLAT_M * chord:
                 del hull[i]
                 removed = True
                 break
-    return np.array(hull, dtype=float).reshape(-1, 2)
+    return hull
 
 
-def _area_centroid(vertices: np.ndarray) -> tuple[float, np.ndarray]:
-    """Area and area centroid of a CCW polygon (shoelace formula)."""
-    x, y = vertices[:, 0], vertices[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cr = x * yn - xn * y
-    area = 0.5 * float(cr.sum())
-    if area <= _MIN_AREA_M2:
-        return max(area, 0.0), vertices.mean(axis=0)
-    cx = float(((x + xn) * cr).sum()) / (6.0 * area)
-    cy = float(((y + yn) * cr).sum()) / (6.0 * area)
-    return area, np.array([cx, cy])
+def _transformed_corners(
+    pose: tuple[float, float, float], corners: tuple[tuple[float, float], ...]
+) -> list[tuple[float, float]]:
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    return [(x + c * px - s * py, y + s * px + c * py) for px, py in corners]
+
+
+def _area(vertices: list[tuple[float, float]]) -> float:
+    """Area of a CCW polygon (shoelace formula)."""
+    count = len(vertices)
+    return 0.5 * sum(
+        vertices[i][0] * vertices[(i + 1) % count][1]
+        - vertices[(i + 1) % count][0] * vertices[i][1]
+        for i in range(count)
+    )
 
 
 def _clip(vertices: list[np.ndarray], normal: np.ndarray, offset: float) -> list[np.ndarray]:
@@ -160,16 +174,16 @@ class SupportPolygon:
     """
 
     __slots__ = (
-        "vertices_m",
-        "normals",
-        "offsets_m",
-        "centroid_m",
         "area_m2",
         "margin_m",
         "collapsed",
         "frame",
-        "_edges",
-        "_edge_len_sq",
+        "_verts",
+        "_norms",
+        "_offs",
+        "_edge_list",
+        "_centroid",
+        "_arrays",
         "_shrunk",
     )
 
@@ -180,49 +194,109 @@ class SupportPolygon:
             raise BalanceInputError(f"support polygon needs (k >= 3, 2) points, got {pts.shape}")
         if not np.all(np.isfinite(pts)):
             raise BalanceInputError("support polygon points must be finite")
-        hull = convex_hull(pts)
-        if hull.shape[0] < 3:
+        hull = _hull([(float(x), float(y)) for x, y in pts])
+        if len(hull) < 3:
             raise BalanceInputError("support polygon points are collinear: the polygon has no area")
         self._init_convex(hull, frame, 0.0)
 
     # -- construction -------------------------------------------------------------------------
-    def _init_convex(self, vertices: np.ndarray, frame: str, margin_m: float) -> None:
-        edges = np.roll(vertices, -1, axis=0) - vertices
-        edge_len_sq = np.einsum("ij,ij->i", edges, edges)
-        normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1) / np.sqrt(edge_len_sq)[:, None]
-        self.vertices_m = vertices
-        self.normals = normals
-        self.offsets_m = np.einsum("ij,ij->i", normals, vertices)
-        self.area_m2, self.centroid_m = _area_centroid(vertices)
+    # The geometry is kept as lists of float tuples (fast for a handful of points); the numpy
+    # views are built on first use.
+    def _init_convex(
+        self, vertices: list[tuple[float, float]], frame: str, margin_m: float
+    ) -> None:
+        """Set up from CCW vertices."""
+        count = len(vertices)
+        normals, offsets, edges = [], [], []
+        twice_area = cx = cy = 0.0
+        x0, y0 = vertices[-1]
+        for x1, y1 in vertices:  # edge i-1 -> i, rotated below so edge i starts at vertex i
+            dx, dy = x1 - x0, y1 - y0
+            length = math.sqrt(dx * dx + dy * dy)
+            nx, ny = dy / length, -dx / length
+            normals.append((nx, ny))
+            offsets.append(nx * x0 + ny * y0)
+            edges.append((dx, dy))
+            cr = x0 * y1 - x1 * y0
+            twice_area += cr
+            cx += (x0 + x1) * cr
+            cy += (y0 + y1) * cr
+            x0, y0 = x1, y1
+        if twice_area > 2.0 * _MIN_AREA_M2:
+            self._centroid = (cx / (3.0 * twice_area), cy / (3.0 * twice_area))
+        else:
+            self._centroid = (
+                sum(v[0] for v in vertices) / count,
+                sum(v[1] for v in vertices) / count,
+            )
+        self.area_m2 = max(0.5 * twice_area, 0.0)
         self.margin_m = float(margin_m)
         self.collapsed = False
         self.frame = frame
-        self._edges = edges
-        self._edge_len_sq = edge_len_sq
+        self._verts = vertices
+        self._norms = normals[1:] + normals[:1]
+        self._offs = offsets[1:] + offsets[:1]
+        self._edge_list = edges[1:] + edges[:1]
+        self._arrays: dict[str, np.ndarray] | None = None
         self._shrunk: dict[float, SupportPolygon] = {}
-        self._freeze()
 
     def _init_point(self, point: np.ndarray, frame: str, margin_m: float) -> None:
-        c = np.array(point, dtype=float)
-        self.vertices_m = c[None, :]
-        self.normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-        self.offsets_m = np.array([c[0], -c[0], c[1], -c[1]])
-        self.centroid_m = c
+        cx, cy = float(point[0]), float(point[1])
         self.area_m2 = 0.0
         self.margin_m = float(margin_m)
         self.collapsed = True
         self.frame = frame
-        self._edges = np.zeros((0, 2))
-        self._edge_len_sq = np.zeros(0)
+        self._verts = [(cx, cy)]
+        self._norms = [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)]
+        self._offs = [cx, -cx, cy, -cy]
+        self._edge_list = []
+        self._centroid = (cx, cy)
+        self._arrays = None
         self._shrunk = {}
-        self._freeze()
 
-    def _freeze(self) -> None:
-        for arr in (self.vertices_m, self.normals, self.offsets_m, self.centroid_m):
-            arr.flags.writeable = False
+    def _array(self, name: str) -> np.ndarray:
+        if self._arrays is None:
+            arrays = {
+                "vertices_m": np.array(self._verts, dtype=float).reshape(-1, 2),
+                "normals": np.array(self._norms, dtype=float),
+                "offsets_m": np.array(self._offs, dtype=float),
+                "centroid_m": np.array(self._centroid, dtype=float),
+                "edges": np.array(self._edge_list, dtype=float).reshape(-1, 2),
+            }
+            arrays["edge_len_sq"] = np.einsum("ij,ij->i", arrays["edges"], arrays["edges"])
+            for arr in arrays.values():
+                arr.flags.writeable = False
+            self._arrays = arrays
+        return self._arrays[name]
+
+    @property
+    def vertices_m(self) -> np.ndarray:
+        return self._array("vertices_m")
+
+    @property
+    def normals(self) -> np.ndarray:
+        return self._array("normals")
+
+    @property
+    def offsets_m(self) -> np.ndarray:
+        return self._array("offsets_m")
+
+    @property
+    def centroid_m(self) -> np.ndarray:
+        return self._array("centroid_m")
+
+    @property
+    def _edges(self) -> np.ndarray:
+        return self._array("edges")
+
+    @property
+    def _edge_len_sq(self) -> np.ndarray:
+        return self._array("edge_len_sq")
 
     @classmethod
-    def _from_convex(cls, vertices: np.ndarray, frame: str, margin_m: float) -> SupportPolygon:
+    def _from_convex(
+        cls, vertices: list[tuple[float, float]], frame: str, margin_m: float
+    ) -> SupportPolygon:
         poly = cls.__new__(cls)
         poly._init_convex(vertices, frame, margin_m)
         return poly
@@ -243,9 +317,13 @@ class SupportPolygon:
         frame: str = "world",
     ) -> SupportPolygon:
         """The sole of one foot (``"left"`` or ``"right"``) whose ankle has the planar pose
-        ``foot_pose`` = (x_m, y_m, yaw_rad) in ``frame``."""
-        corners = transform_points(as_pose(foot_pose, f"{side} foot pose"), sole.corners_m(side))
-        return cls._from_convex(convex_hull(corners), frame, 0.0)
+        ``foot_pose`` = (x_m, y_m, yaw_rad) in ``frame``. Polygons are immutable and cached by
+        exact pose, so a foot that stays put yields the same object (and its cached shrinks)."""
+        pose = pose_tuple(foot_pose, f"{side} foot pose")
+        phase = SupportPhase.LEFT if side == "left" else SupportPhase.RIGHT
+        if side not in ("left", "right"):
+            raise BalanceInputError(f"side must be 'left' or 'right', got {side!r}")
+        return _feet_polygon(int(phase), pose, pose, sole, frame)
 
     @classmethod
     def from_feet(
@@ -258,17 +336,16 @@ class SupportPolygon:
         frame: str = "world",
     ) -> SupportPolygon:
         """The support polygon of a phase: both soles' convex hull in ``DOUBLE``, the stance sole
-        in ``LEFT`` / ``RIGHT``. Poses are the ankles' (x_m, y_m, yaw_rad) in ``frame``."""
+        in ``LEFT`` / ``RIGHT``. Poses are the ankles' (x_m, y_m, yaw_rad) in ``frame``. Cached by
+        exact poses like :meth:`from_foot`."""
         phase = SupportPhase(phase)
+        left = pose_tuple(left_foot_pose, "left foot pose")
+        right = pose_tuple(right_foot_pose, "right foot pose")
         if phase == SupportPhase.LEFT:
-            return cls.from_foot("left", left_foot_pose, sole=sole, frame=frame)
-        if phase == SupportPhase.RIGHT:
-            return cls.from_foot("right", right_foot_pose, sole=sole, frame=frame)
-        left = transform_points(as_pose(left_foot_pose, "left foot pose"), sole.corners_m("left"))
-        right = transform_points(
-            as_pose(right_foot_pose, "right foot pose"), sole.corners_m("right")
-        )
-        return cls._from_convex(convex_hull(np.concatenate([left, right])), frame, 0.0)
+            right = left
+        elif phase == SupportPhase.RIGHT:
+            left = right
+        return _feet_polygon(int(phase), left, right, sole, frame)
 
     def transformed(self, pose: np.ndarray, *, frame: str) -> SupportPolygon:
         """The same polygon expressed in another frame, where ``pose`` is this polygon's frame
@@ -276,17 +353,48 @@ class SupportPolygon:
         pose = as_pose(pose)
         if self.collapsed:
             return SupportPolygon._from_point(
-                transform_points(pose, self.centroid_m), frame, self.margin_m
+                transform_points(pose, np.array(self._centroid)), frame, self.margin_m
             )
-        return SupportPolygon._from_convex(
-            transform_points(pose, self.vertices_m), frame, self.margin_m
-        )
+        moved = _transformed_corners(tuple(float(v) for v in pose), tuple(self._verts))
+        return SupportPolygon._from_convex(moved, frame, self.margin_m)
 
     # -- geometry -----------------------------------------------------------------------------
     def halfspaces(self) -> tuple[np.ndarray, np.ndarray]:
         """``(A, b)``: (n, 2) unit outward normals and (n,) offsets with ``A x <= b`` inside.
         A collapsed polygon gives 4 rows pinning x and y to the point."""
         return self.normals.copy(), self.offsets_m.copy()
+
+    # Scalar fast paths for one point as two floats (the balance filter's per-tick queries).
+    def _centroid_xy(self) -> tuple[float, float]:
+        return self._centroid
+
+    def contains_xy(self, x: float, y: float, tol_m: float = 0.0) -> bool:
+        """:meth:`contains` for one point given as floats."""
+        if self.collapsed:
+            c = self._verts[0]
+            return math.hypot(x - c[0], y - c[1]) <= tol_m
+        for (nx, ny), b in zip(self._norms, self._offs, strict=True):
+            if nx * x + ny * y > b + tol_m:
+                return False
+        return True
+
+    def project_xy(self, x: float, y: float) -> tuple[float, float]:
+        """:meth:`project` for one point given as floats."""
+        if self.collapsed:
+            return self._verts[0]
+        if self.contains_xy(x, y):
+            return x, y
+        best, best_d2 = (x, y), math.inf
+        verts = self._verts
+        for i, (ex, ey) in enumerate(self._edge_list):
+            vx, vy = verts[i]
+            t = ((x - vx) * ex + (y - vy) * ey) / (ex * ex + ey * ey)
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            qx, qy = vx + t * ex, vy + t * ey
+            d2 = (x - qx) ** 2 + (y - qy) ** 2
+            if d2 < best_d2:
+                best, best_d2 = (qx, qy), d2
+        return best
 
     def signed_distance(self, points_m: np.ndarray) -> float | np.ndarray:
         """Signed distance (m) of (2,) or (k, 2) points to the boundary, positive inside."""
@@ -353,7 +461,7 @@ class SupportPolygon:
             return cached
         total = self.margin_m + m
         if self.collapsed:
-            result = SupportPolygon._from_point(self.centroid_m, self.frame, total)
+            result = SupportPolygon._from_point(self._centroid, self.frame, total)
         else:
             result = self._offset(m, total)
         if len(self._shrunk) < 16:
@@ -361,23 +469,33 @@ class SupportPolygon:
         return result
 
     def _offset(self, m: float, total: float) -> SupportPolygon:
-        n_prev = np.roll(self.normals, 1, axis=0)
-        denom = 1.0 + np.einsum("ij,ij->i", n_prev, self.normals)
-        moved = self.vertices_m - m * (n_prev + self.normals) / denom[:, None]
-        new_edges = np.roll(moved, -1, axis=0) - moved
-        if np.all(np.einsum("ij,ij->i", new_edges, self._edges) > 1e-12 * self._edge_len_sq):
+        verts, norms = self._verts, self._norms
+        count = len(verts)
+        moved = []
+        for i in range(count):
+            (ax, ay), (bx, by) = norms[i - 1], norms[i]
+            scale = m / (1.0 + ax * bx + ay * by)  # the miter of the two offset edges
+            moved.append((verts[i][0] - scale * (ax + bx), verts[i][1] - scale * (ay + by)))
+        edges = self._edge_list
+        keeps_direction = all(
+            (moved[(i + 1) % count][0] - moved[i][0]) * edges[i][0]
+            + (moved[(i + 1) % count][1] - moved[i][1]) * edges[i][1]
+            > 1e-12 * (edges[i][0] ** 2 + edges[i][1] ** 2)
+            for i in range(count)
+        )
+        if keeps_direction:
             return SupportPolygon._from_convex(moved, self.frame, total)
         # A short edge would flip: intersect the offset half-planes exactly instead.
-        verts = list(self.vertices_m)
+        clipped = list(self.vertices_m)
         for normal, offset in zip(self.normals, self.offsets_m, strict=True):
-            verts = _clip(verts, normal, float(offset) - m)
-            if len(verts) < 3:
+            clipped = _clip(clipped, normal, float(offset) - m)
+            if len(clipped) < 3:
                 break
-        if len(verts) >= 3:
-            hull = convex_hull(np.array(verts))
-            if hull.shape[0] >= 3 and _area_centroid(hull)[0] > _MIN_AREA_M2:
+        if len(clipped) >= 3:
+            hull = _hull([(float(x), float(y)) for x, y in clipped])
+            if len(hull) >= 3 and _area(hull) > _MIN_AREA_M2:
                 return SupportPolygon._from_convex(hull, self.frame, total)
-        return SupportPolygon._from_point(self.centroid_m, self.frame, total)
+        return SupportPolygon._from_point(self._centroid, self.frame, total)
 
     def __repr__(self) -> str:
         state = "collapsed" if self.collapsed else f"{self.vertices_m.shape[0]} vertices"
@@ -385,3 +503,20 @@ class SupportPolygon:
             f"SupportPolygon({state}, area={self.area_m2 * 1e4:.1f} cm^2, "
             f"margin={self.margin_m * 1e3:.1f} mm, frame={self.frame!r})"
         )
+
+
+@lru_cache(maxsize=64)
+def _feet_polygon(
+    phase: int,
+    left: tuple[float, float, float],
+    right: tuple[float, float, float],
+    sole: SoleRectangle,
+    frame: str,
+) -> SupportPolygon:
+    """The support polygon of a phase from exact (hashable) foot poses; see ``from_feet``."""
+    points: list[tuple[float, float]] = []
+    if phase in (SupportPhase.DOUBLE, SupportPhase.LEFT):
+        points += _transformed_corners(left, sole._corners("left"))
+    if phase in (SupportPhase.DOUBLE, SupportPhase.RIGHT):
+        points += _transformed_corners(right, sole._corners("right"))
+    return SupportPolygon._from_convex(_hull(points), frame, 0.0)
