@@ -53,6 +53,9 @@ HAND_POINT_FOREARM_RATIO = 0.38
 #: ball-joint distance (an average adult foot: heel 0.05 m behind, toe 0.2 m ahead of the ankle).
 HEEL_EXTENT_RATIO = 0.3
 TOE_EXTENT_RATIO = 1.35
+#: The calibration pose must have the trunk (hip centre to shoulder centre) closer than this to
+#: the vertical.
+MAX_CALIBRATION_LEAN_RAD = math.radians(45.0)
 #: Default duration of the N-pose window at the start of a take, seconds.
 DEFAULT_CALIBRATION_S = 0.2
 
@@ -196,6 +199,13 @@ class HumanCalibration:
                 f"({np.linalg.norm(hip_line):.3f} m); the frames do not show a standing person"
             )
         heading = geo.heading_rotation(np.cross(geo.unit(hip_line), geo.UP))
+        shoulders = np.array([pos[LIMBS[k].upper_arm] for k in range(2)])
+        lean = geo.angle_between(shoulders.mean(axis=0) - hips.mean(axis=0), geo.UP)
+        if lean > MAX_CALIBRATION_LEAN_RAD:
+            raise CalibrationError(
+                f"calibration: the trunk is {math.degrees(lean):.0f} deg from the vertical; the "
+                "calibration frames must show the subject standing upright (N-pose)"
+            )
 
         # Reference orientations: measured, except arms that do not hang (not an N-pose).
         reference = ref_measured.copy()
@@ -293,7 +303,7 @@ class HumanCalibration:
         ankle_height = ankles[:, 2] - floor
         hip_centre = hips.mean(axis=0)
         pelvis_height = float(hip_centre[2] - floor.mean())
-        if not pelvis_height > 0.1:
+        if not pelvis_height > 0.3:
             raise CalibrationError(
                 f"calibration: the hip joints are {pelvis_height:.3f} m above the floor; the "
                 "frames do not show a standing person"

@@ -16,8 +16,6 @@ other foot's nominal place at ``(0, -+2a, 0)``.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from nao_imitation_env.balance.phase import SupportPhase
@@ -59,20 +57,3 @@ def robot_soles(phase: SupportPhase, half_separation_m: float) -> np.ndarray:
     if phase == SupportPhase.RIGHT:
         return np.array([[0.0, 2.0 * a, 0.0], [0.0, 0.0, 0.0]])
     return np.array([[0.0, a, 0.0], [0.0, -a, 0.0]])
-
-
-def detector_floor(calib: HumanCalibration) -> np.ndarray:
-    """(4,) standing heights (world z) of the left ankle, left ball, right ankle and right ball
-    segment origins, as :class:`~nao_imitation_env.balance.support_phase.SupportPhaseDetector`
-    takes them."""
-    return np.asarray(calib.foot_point_z_world_m, dtype=float).copy()
-
-
-def planar(points_m: np.ndarray) -> np.ndarray:
-    """Floor-plane part (..., 2) of points (..., 3)."""
-    return np.asarray(points_m, dtype=float)[..., :2]
-
-
-def yaw_difference(a_rad: float, b_rad: float) -> float:
-    """``a - b`` wrapped to [-pi, pi)."""
-    return (a_rad - b_rad + math.pi) % (2.0 * math.pi) - math.pi
