@@ -1,0 +1,92 @@
+"""Damped least squares and the null space of a small matrix, from one pivoted QR.
+
+For ``A`` (m, n), a column-pivoted QR of its transpose, ``A^T P = Q R``, reveals its rank r
+(``|R_ii|`` decreases; rows with ``|R_ii| <= rtol |R_00|`` count as zero). Then
+
+* ``Q1 = Q[:, :r]`` spans the row space of ``A`` and ``N = Q[:, r:]`` its null space
+  (``A N ~ 0``, ``N^T N = I``);
+* with ``z = Q1 y``, ``P^T A z = R1^T y`` (``R1 = R[:r]``). If ``A`` has full row rank
+  (r = m) and ``eps`` is negligible, the rows are met exactly: ``R1^T y = P^T b``
+  (triangular). Otherwise
+  ``min_z ||A z - b||^2 + eps ||z||^2`` has the minimum-norm solution
+  ``y = (R1 R1^T + eps I)^{-1} R1 P^T b``.
+
+LAPACK is called directly (``geqp3``, ``orgqr``, ``potrf``/``potrs``): for the 10 to 40
+sized matrices of a control step this is several times faster than an SVD through numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import lapack
+
+
+def lstsq_nullspace(
+    a_mat: np.ndarray, b: np.ndarray, eps: float, rtol: float
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Solve ``min ||A z - b||^2 + eps ||z||^2`` and return ``(z, N, rank)``.
+
+    Args:
+        a_mat: (m, n) matrix, m >= 1, n >= 1.
+        b: (m,) right-hand side.
+        eps: Tikhonov weight (> 0).
+        rtol: relative rank threshold on the pivoted-QR diagonal.
+
+    Returns:
+        z: (n,) minimum-norm solution within the numerical row space (exact if rank = m,
+            damped otherwise).
+        N: (n, n - rank) orthonormal basis of the numerical null space of ``A``.
+        rank: numerical rank of ``A``.
+    """
+    m, n = a_mat.shape
+    qr, jpvt, tau, _, info = lapack.dgeqp3(np.asfortranarray(a_mat.T))
+    if info != 0:
+        raise np.linalg.LinAlgError(f"dgeqp3 failed with info={info}")
+    k = min(m, n)
+    diag = np.abs(qr.diagonal()[:k])
+    rank = int(np.count_nonzero(diag > rtol * diag[0])) if diag[0] > 0 else 0
+    # Form the full n x n orthogonal factor from the k Householder reflectors.
+    if m >= n:
+        reflectors = qr[:, :n]
+    else:
+        reflectors = np.zeros((n, n), order="F")
+        reflectors[:, :m] = qr
+    q_full, _, info = lapack.dorgqr(reflectors, tau)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"dorgqr failed with info={info}")
+    if rank == 0:
+        return np.zeros(n), q_full, 0
+    b_perm = b[jpvt - 1]
+    if rank == m and eps <= _EXACT * diag[0] ** 2:
+        # Full row rank, negligible damping: R1^T y = P^T b is square lower triangular and met
+        # exactly (dtrtrs reads only the upper triangle of the packed QR: no copy needed).
+        y, info = (
+            lapack.dtrtrs(qr, b_perm, lower=0, trans=1)
+            if m == n
+            else lapack.dtrtrs(qr[:m, :m], b_perm, lower=0, trans=1)
+        )
+    else:
+        r1 = qr[:rank].copy()
+        r1[_tril_indices(rank)] = 0.0  # below the diagonal the packed QR holds reflectors
+        gram = r1 @ r1.T
+        gram.flat[:: rank + 1] += eps
+        chol, info = lapack.dpotrf(gram)
+        if info == 0:
+            y, info = lapack.dpotrs(chol, r1 @ b_perm)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"least-squares solve failed with info={info}")
+    return q_full[:, :rank] @ y, q_full[:, rank:], rank
+
+
+#: Below this damping (relative to the largest squared pivot) a full-rank system is solved
+#: exactly; the damping would change the solution by less than about this fraction.
+_EXACT = 1e-10
+
+_TRIL: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _tril_indices(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Cached strictly-lower-triangular indices of a (k, k) block."""
+    if k not in _TRIL:
+        _TRIL[k] = np.tril_indices(k, -1)
+    return _TRIL[k]

@@ -1,0 +1,91 @@
+"""Evaluate a level's tasks and constraints into preallocated stacked arrays.
+
+After :meth:`StackedLevel.evaluate`:
+
+* ``jac`` (m, nv), ``rhs`` (m,), ``weight`` (m,): the equality rows ``W (J v - e)``;
+* ``con`` (p, nv), ``lower`` (p,), ``upper`` (p,), ``slack_weight`` (p,): the inequality rows.
+
+No arrays are allocated per tick beyond what the tasks themselves return.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from nao_imitation_env.hqp.errors import HqpError
+from nao_imitation_env.hqp.state import KinematicState
+from nao_imitation_env.hqp.task import Constraint, Task
+
+
+class StackedLevel:
+    """Row-stacked buffers of a list of tasks and a list of constraints.
+
+    Args:
+        tasks: equality tasks, stacked in order.
+        constraints: inequality constraints, stacked in order.
+        nv: dimension of the generalized velocity.
+        what: label for error messages.
+    """
+
+    def __init__(
+        self, tasks: Sequence[Task], constraints: Sequence[Constraint], nv: int, what: str
+    ) -> None:
+        for obj in tasks:
+            if not isinstance(obj, Task):
+                raise HqpError(f"{what}: {obj!r} in tasks is not a Task")
+        for obj in constraints:
+            if not isinstance(obj, Constraint):
+                raise HqpError(f"{what}: {obj!r} in constraints is not a Constraint")
+        self.tasks = tuple(tasks)
+        self.constraints = tuple(constraints)
+        self._task_rows = _row_slices([t.n_rows for t in self.tasks])
+        self._con_rows = _row_slices([c.n_rows for c in self.constraints])
+        m = sum(t.n_rows for t in self.tasks)
+        p = sum(c.n_rows for c in self.constraints)
+        self.jac = np.zeros((m, nv))
+        self.rhs = np.zeros(m)
+        self.weight = np.zeros(m)
+        self.con = np.zeros((p, nv))
+        self.lower = np.zeros(p)
+        self.upper = np.zeros(p)
+        self.slack_weight = np.zeros(p)
+        for con, rows in zip(self.constraints, self._con_rows, strict=True):
+            self.slack_weight[rows] = con.slack_weight
+
+    @property
+    def n_eq(self) -> int:
+        return self.rhs.shape[0]
+
+    @property
+    def n_ineq(self) -> int:
+        return self.lower.shape[0]
+
+    def evaluate(self, state: KinematicState, dt: float) -> bool:
+        """Fill the buffers at ``state``; False if any entry is NaN (or a bound pair crosses)."""
+        for task, rows in zip(self.tasks, self._task_rows, strict=True):
+            jac, rhs = task.compute(state, dt)
+            self.jac[rows] = jac
+            self.rhs[rows] = rhs
+            self.weight[rows] = task.weight
+        for con, rows in zip(self.constraints, self._con_rows, strict=True):
+            mat, lower, upper = con.compute(state, dt)
+            self.con[rows] = mat
+            self.lower[rows] = lower
+            self.upper[rows] = upper
+        # A NaN or inf anywhere in the matrices makes their sum non-finite (finite entries of
+        # these sizes cannot overflow). Bounds may be infinite; ``lower <= upper`` is False for
+        # a NaN and for crossed bounds.
+        return bool(
+            np.isfinite(self.jac.sum() + self.rhs.sum() + self.con.sum())
+            and (self.lower <= self.upper).all()
+        )
+
+
+def _row_slices(counts: Sequence[int]) -> list[slice]:
+    out, start = [], 0
+    for n in counts:
+        out.append(slice(start, start + n))
+        start += n
+    return out
