@@ -43,7 +43,7 @@ def rot_axis(axis: np.ndarray, angle_rad: float) -> np.ndarray:
 def unit(v: np.ndarray) -> np.ndarray:
     """``v / |v|``; a zero vector stays zero (callers reject degenerate input before)."""
     v = np.asarray(v, dtype=float)
-    n = float(np.linalg.norm(v))
+    n = math.sqrt(float(v @ v))
     return v / n if n > 0.0 else v
 
 

@@ -67,6 +67,7 @@ before clipping is kept in ``q_unclipped_rad``), with both HipYawPitch equal.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -89,6 +90,9 @@ ELBOW_OFFSET_ANGLE_RAD = math.atan2(nao.ELBOW_OFFSET_Y_M, nao.UPPER_ARM_LENGTH_M
 ELBOW_BEND_PLANE_RAD = (math.radians(20.0), math.radians(40.0))
 #: ... and over which cosines of the plane angle (1: NAO's own bend direction, -1: hyperextension).
 ELBOW_PLANE_COS = (-0.6, -0.2)
+
+#: NAO's upper-arm frames (after ElbowYaw) in the human N-pose, left and right.
+_N_UA = tuple(geo.rot_y(math.pi / 2.0) @ geo.rot_x(-s * math.pi / 2.0) for s in (1.0, -1.0))
 
 _INDEX = {name: i for i, name in enumerate(nao.JOINT_NAMES)}
 
@@ -116,6 +120,11 @@ def _head(t: np.ndarray, head: np.ndarray) -> tuple[float, float]:
     return math.atan2(f[1], f[0]), math.atan2(-f[2], math.hypot(f[0], f[1]))
 
 
+@functools.lru_cache(maxsize=64)
+def _elbow_correction_cached(reference_dir: tuple[float, float, float]) -> np.ndarray:
+    return _elbow_correction(np.array(reference_dir))
+
+
 def _elbow_correction(reference_dir: np.ndarray) -> np.ndarray:
     """Smallest rotation taking ``reference_dir`` (unit) to (0, 0, -1)."""
     down = np.array([0.0, 0.0, -1.0])
@@ -137,7 +146,7 @@ def _arm(
     pitch = math.atan2(-d[2], d[0])
     roll = line_roll - beta
     r_d = geo.rot_y(pitch) @ geo.rot_z(line_roll)
-    n_ua = geo.rot_y(math.pi / 2.0) @ geo.rot_x(-s * math.pi / 2.0)
+    n_ua = _N_UA[k]
     f_ua = kp.aligned[limbs.upper_arm]
     yaw_twist = geo.best_angle_about_axis(r_d.T @ t.T @ f_ua @ n_ua, _X)
     e_h = (
