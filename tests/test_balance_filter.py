@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from nao_imitation_env.balance import (
     BalanceFilter,
@@ -73,7 +75,9 @@ def assert_zmp_and_com_inside(outs, times, polygons, dt, *, skip=()):
         zmp_poly = polygons[k].shrink(CFG.zmp_margin_m)
         assert zmp_poly.contains(out.zmp_m, 1e-9), f"commanded ZMP outside at tick {k}"
         np.testing.assert_allclose(
-            out.zmp_m, out.com_m - CFG.com_height_m / CFG.gravity_m_s2 * out.com_acceleration_m_s2
+            out.zmp_m,
+            out.com_m - CFG.com_height_m / CFG.gravity_m_s2 * out.com_acceleration_m_s2,
+            atol=1e-12,
         )
         assert polygons[k].shrink(D_MARGIN).contains(out.com_m, 1e-9), f"CoM outside at {k}"
         if 0 < k < len(outs) - 1 and k not in skip:
@@ -326,3 +330,34 @@ def test_a_polygon_smaller_than_its_margins_collapses_to_a_point():
     assert all(o.polygon_collapsed for o in outs)
     np.testing.assert_allclose(outs[-1].com_m, [0.01, 0.01], atol=1e-9)
     np.testing.assert_allclose(outs[-1].zmp_m, [0.01, 0.01], atol=1e-9)
+
+
+foot_xy = st.floats(-0.15, 0.15, allow_nan=False)
+yaw = st.floats(-0.6, 0.6, allow_nan=False)
+ref_xy = st.floats(-0.5, 0.5, allow_nan=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    left=st.tuples(foot_xy, foot_xy, yaw),
+    right=st.tuples(foot_xy, foot_xy, yaw),
+    phase=st.sampled_from(list(SupportPhase)),
+    jumps=st.lists(st.tuples(ref_xy, ref_xy), min_size=1, max_size=4),
+    residual=st.tuples(st.floats(-0.1, 0.1), st.floats(-0.1, 0.1)),
+    rate_hz=st.sampled_from([50, 100]),
+    preview=st.booleans(),
+)
+def test_any_feet_and_references_keep_zmp_and_com_inside(
+    left, right, phase, jumps, residual, rate_hz, preview
+):
+    polygon = SupportPolygon.from_feet(phase, np.array(left), np.array(right))
+    dt = 1.0 / rate_hz
+    n = rate_hz  # one second, the reference jumping between the listed points
+    refs = np.repeat(np.array(jumps), -(-(n + 80) // len(jumps)), axis=0)[: n + 80]
+    residuals = np.tile(residual, (n, 1))
+    outs, times = run(
+        BalanceFilter(), refs, [polygon] * n, [dt] * n, preview=preview, residuals=residuals
+    )
+    assert not any(o.state_reset for o in outs)  # started inside, never left the viable set
+    assert_zmp_and_com_inside(outs, times, [polygon] * n, dt)
+    assert all(np.all(np.abs(o.residual_m) <= CFG.residual_bound_m) for o in outs)
