@@ -42,7 +42,7 @@ Support switches: when the polygon changes, ``D`` changes. A switch is safe when
 the new ``D`` (what :class:`~nao_imitation_env.balance.support_phase.LiftOffGate` checks before a
 foot lifts: first the CoM is driven into the stance foot with ``target_polygon`` while the ZMP
 still uses the double-support polygon). If the state is not viable (the DCM outside ``D``: a
-switch the gate did not allow, a first tick outside the polygon), no ZMP in ``Z`` can bring it
+switch the gate did not allow, a ``reset`` outside the polygon), no ZMP in ``Z`` can bring it
 back; the filter then resets the velocity so that ``xi = proj_D(xi)``, keeping the CoM position
 continuous, and reports ``state_reset`` (the ZMP of that one tick is not physical). The CoM then
 converges into ``D`` with time constant ``1 / omega``.
