@@ -200,3 +200,30 @@ def test_stand_height_is_the_models_stand_keyframe():
     from nao_imitation_env.robot import NaoModel
 
     assert NaoModel.load().stand_qpos()[2] == pytest.approx(STAND_TORSO_HEIGHT_M, abs=1e-6)
+
+
+@pytest.mark.parametrize("motion", sorted(synth.MOTIONS))
+def test_targets_are_continuous_on_synthetic_takes(motion):
+    take = synth.generate(motion)
+    targets = retarget_take(take)
+    dt = np.diff(take.times)
+    q = _stack(targets, "q_human_rad")
+    assert np.max(np.abs(np.diff(q, axis=0)) / dt[:, None]) < 10.0  # rad/s: no branch jumps
+    # Hands seen from a sole that never lifts (a point fixed on the floor in every frame).
+    fixed = 1 if any(t.support_phase == SupportPhase.RIGHT for t in targets) else 0
+    soles = _stack(targets, "robot_soles_support_m")[:, fixed : fixed + 1]
+    hands = _stack(targets, "hands_support_m") - soles
+    speed = np.linalg.norm(np.diff(hands, axis=0), axis=2) / dt[:, None]
+    assert speed.max() < 2.5  # m/s, NAO scale: the arm swings reach 1.8
+
+
+def test_joint_targets_have_no_branch_jumps_on_real_takes(real_takes):
+    for path in real_takes:
+        take, targets = _targets(path)
+        if take.num_frames < 2:
+            continue
+        q = _stack(targets, "q_human_rad")
+        rate = np.max(np.abs(np.diff(q, axis=0)) / np.diff(take.times)[:, None])
+        # 31 rad/s is left_arm_up's wrist turning over 3 frames as its elbow bends out of the
+        # hinge plane; a branch jump of an angle would show as 100 rad/s and more.
+        assert rate < 40.0, path.name

@@ -104,6 +104,11 @@ def wrap_angle(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def wrap_angle_array(angle_rad: np.ndarray) -> np.ndarray:
+    """Angles (any shape) wrapped to [-pi, pi)."""
+    return (np.asarray(angle_rad, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
 def smoothstep(x: float, x0: float, x1: float) -> float:
     """0 below ``x0``, 1 above ``x1``, ``3t^2 - 2t^3`` in between (C1-continuous blend weight)."""
     t = min(1.0, max(0.0, (x - x0) / (x1 - x0)))

@@ -50,11 +50,15 @@ Hip: NAO's first leg joint turns about ``a_L = (0, 1, -1)/sqrt2`` (left) or
 ``R_a(h)^T F_P^T F_thigh`` has no x-y coupling (element [0, 1] = 0, so the rest is
 ``R_x(roll) R_y(pitch)``) is, with ``g`` the thigh's aligned y axis in the pelvis frame,
 ``h_L = atan2(sqrt2 g_x, g_y + g_z)`` and ``h_R = atan2(-sqrt2 g_x, g_y - g_z)`` (internal
-rotation of the thigh > 0 on both sides). The two are averaged (``HipYawPitch`` is coupled),
-then, per leg, the thigh direction
-``d' = R_a(h)^T d = (-sin pitch, cos pitch sin roll, -cos pitch cos roll)`` gives
-``HipPitch = asin(-d'_x)`` (thigh forward < 0) and ``HipRoll = atan2(d'_y, -d'_z)`` (leg out: > 0
-left, < 0 right) exactly for the averaged ``h``.
+rotation of the thigh > 0 on both sides). The two are averaged (``HipYawPitch`` is coupled).
+Then, per leg, the thigh direction ``d' = R_a(h)^T d = (-sin pitch, cos pitch sin roll,
+-cos pitch cos roll)`` gives ``HipRoll = atan2(d'_y, -d'_z)`` (leg out: > 0 left, < 0 right; of
+the two solutions the one with ``|roll| <= 90 deg``, so a hip flexed past 90 deg in a deep squat
+keeps a small roll) and, in that plane, ``d'' = R_x(roll)^T d' = (-sin pitch, 0, -cos pitch)``,
+``HipPitch = atan2(-d''_x, -d''_z)`` (thigh forward < 0, full circle): the thigh direction is
+matched exactly. Where the thigh points along the roll axis (``|cos pitch| < sin 30 deg``,
+vanishing at ``sin 10 deg``) the roll is ill-defined from the direction and blends to the roll of
+the thigh's lateral (knee hinge) axis, ``R_a(h)^T g = (., cos roll, sin roll)``.
 
 Knee: shank direction ``u`` in the thigh frame ``R_t = R_a(h) R_x(roll) R_y(pitch)``:
 ``KneePitch = atan2(-u_x, -u_z)`` (bent > 0). Ankle: ``M = (R_t R_y(knee))^T F_P^T F_Foot``,
@@ -95,6 +99,12 @@ ELBOW_PLANE_COS = (-0.6, -0.2)
 _N_UA = tuple(geo.rot_y(math.pi / 2.0) @ geo.rot_x(-s * math.pi / 2.0) for s in (1.0, -1.0))
 
 _INDEX = {name: i for i, name in enumerate(nao.JOINT_NAMES)}
+#: |cos HipPitch| between which the hip roll blends from the thigh's hinge axis to its direction.
+_THIGH_HORIZONTAL_BLEND = (math.sin(math.radians(10.0)), math.sin(math.radians(30.0)))
+#: Joints whose mapped angle is a twist read modulo 2 pi.
+_WRAPPING = np.array(
+    [i for n, i in _INDEX.items() if n.endswith(("HeadYaw", "ElbowYaw", "WristYaw", "YawPitch"))]
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,8 +189,15 @@ def _leg(p: np.ndarray, kp: HumanKeypoints, k: int, hyp: float) -> tuple[float, 
     limbs = LIMBS[k]
     r_a = geo.rot_axis(HIP_YAW_PITCH_AXES[k], hyp)
     d = r_a.T @ geo.unit(p.T @ (kp.knee[k] - kp.hip[k]))
-    hip_pitch = math.atan2(-d[0], math.hypot(d[1], d[2]))
-    hip_roll = math.atan2(d[1], -d[2])
+    roll_dir = math.atan2(d[1], -d[2])
+    if abs(roll_dir) > math.pi / 2.0:  # the other solution, with the thigh flexed past 90 deg
+        roll_dir = geo.wrap_angle(roll_dir + math.pi)
+    g = r_a.T @ p.T @ kp.aligned[limbs.thigh][:, 1]
+    roll_hinge = math.atan2(g[2], g[1])
+    w = geo.smoothstep(math.hypot(d[1], d[2]), *_THIGH_HORIZONTAL_BLEND)
+    hip_roll = roll_hinge + w * geo.wrap_angle(roll_dir - roll_hinge)
+    d = geo.rot_x(hip_roll).T @ d
+    hip_pitch = math.atan2(-d[0], -d[2])
     r_t = r_a @ geo.rot_x(hip_roll) @ geo.rot_y(hip_pitch)
     u = r_t.T @ geo.unit(p.T @ (kp.ankle[k] - kp.knee[k]))
     knee = math.atan2(-u[0], -u[2])
@@ -192,10 +209,19 @@ def _leg(p: np.ndarray, kp: HumanKeypoints, k: int, hyp: float) -> tuple[float, 
 
 
 def map_joints(
-    kp: HumanKeypoints, calib: HumanCalibration, wrist_yaw_npose_rad: float = 0.0
+    kp: HumanKeypoints,
+    calib: HumanCalibration,
+    wrist_yaw_npose_rad: float = 0.0,
+    previous_q_rad: np.ndarray | None = None,
 ) -> JointMapping:
     """NAO joint angles (24,) for the human keypoints ``kp`` (any common frame) of the subject
-    calibrated by ``calib``."""
+    calibrated by ``calib``.
+
+    ``previous_q_rad``: the previous frame's ``q_unclipped_rad``; if given, the angles that can
+    wrap (twists: HeadYaw, ElbowYaw, WristYaw, HipYawPitch) are taken nearest to it, so an angle
+    crossing +-180 deg (beyond every limit) stays clipped at the limit it came from instead of
+    jumping to the other one.
+    """
     t = kp.aligned[TORSO]
     p = kp.aligned[PELVIS]
     q = np.zeros(nao.N_JOINTS)
@@ -220,5 +246,8 @@ def map_joints(
             ("HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll"), values, strict=True
         ):
             q[_INDEX[side + name]] = v
+    if previous_q_rad is not None:
+        prev = np.asarray(previous_q_rad, dtype=float)[_WRAPPING]
+        q[_WRAPPING] = prev + geo.wrap_angle_array(q[_WRAPPING] - prev)
     clipped = np.clip(q, nao.Q_MIN_RAD, nao.Q_MAX_RAD)
     return JointMapping(q_rad=clipped, q_unclipped_rad=q)

@@ -280,6 +280,7 @@ class Retargeter:
         self.calibration: HumanCalibration | None = None
         self.rejected_frames = 0
         self._last: Targets | None = None
+        self._last_q_unclipped: np.ndarray | None = None
         self.gate = LiftOffGate(margin_m=self.config.lift_off_margin_m)
         if calibration is not None:
             self._set_calibration(calibration)
@@ -417,7 +418,9 @@ class Retargeter:
             r_s.T @ kp.aligned[PELVIS],
             (cfg.base_roll_max_rad, cfg.base_pitch_max_rad, cfg.base_yaw_max_rad),
         )
-        mapping = map_joints(kp, calib, cfg.wrist_yaw_npose_rad)
+        previous_q = None if self._last is None else self._last_q_unclipped
+        mapping = map_joints(kp, calib, cfg.wrist_yaw_npose_rad, previous_q)
+        self._last_q_unclipped = mapping.q_unclipped_rad
         com_ref = np.asarray(com_ret.com_robot_m, dtype=float)
         if upper_only:
             base_h = cfg.base_height_start_m
