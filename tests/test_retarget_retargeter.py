@@ -143,6 +143,12 @@ def test_single_support_begins_only_once_the_com_is_over_the_stance_foot(motion,
     assert landing.swing_foot_position_support_m[2] <= 0.002 + 1e-9
     assert np.allclose(landing.swing_foot_rotation_support, np.eye(3), atol=0.05)
     assert targets[last + 1].support_phase == SupportPhase.DOUBLE
+    # The support frame jumps to the stance sole and back; seen from that sole, the hand
+    # targets move on smoothly (under 2 mm per frame, as in the frames around the switches).
+    k = 0 if stance == SupportPhase.LEFT else 1
+    hands = np.array([t.hands_support_m - t.robot_soles_support_m[k] for t in targets])
+    for i in (first, last + 1):
+        assert np.linalg.norm(hands[i] - hands[i - 1], axis=1).max() < 0.002
 
 
 def test_kick_swing_foot_goes_forward_and_keeps_clear_of_the_stance_foot():
