@@ -124,7 +124,7 @@ def scale_to_robot(
     hip = np.zeros((2, 3))
     centres = np.zeros((2, 3))
     if hip_centre_m is not None:
-        return _upper_body(human, np.asarray(hip_centre_m, dtype=float), sole, sg)
+        return _upper_body(human, np.asarray(hip_centre_m, dtype=float), sg)
     if phase == SupportPhase.DOUBLE:
         stance = (0, 1)
     elif phase == SupportPhase.LEFT:
@@ -150,15 +150,13 @@ def scale_to_robot(
     return _with_upper_body(human, hip_centre, sole, ankle, knee, hip, sg)
 
 
-def _upper_body(
-    human: HumanKeypoints, hip_centre: np.ndarray, sole: np.ndarray, sg: RobotSegments
-) -> ScaledBody:
+def _upper_body(human: HumanKeypoints, hip_centre: np.ndarray, sg: RobotSegments) -> ScaledBody:
     """Legs straight below fixed hips, upper body scaled from ``hip_centre``."""
     hip = np.array([hip_centre + s * np.array([0.0, sg.hip_offset_y_m, 0.0]) for s in (1, -1)])
-    down = np.array([0.0, 0.0, 1.0])
-    knee = hip - sg.thigh_m * down
-    ankle = knee - sg.tibia_m * down
-    sole = ankle - sg.foot_height_m * down
+    up = np.array([0.0, 0.0, 1.0])
+    knee = hip - sg.thigh_m * up
+    ankle = knee - sg.tibia_m * up
+    sole = ankle - sg.foot_height_m * up
     return _with_upper_body(human, hip_centre, sole, ankle, knee, hip, sg)
 
 
