@@ -1,0 +1,546 @@
+"""The controller: one control tick from (human frame, measured robot state) to a joint command.
+
+One :class:`Controller` serves offline retargeting, closed-loop evaluation in MuJoCo, the
+Gymnasium environment and the real robot; it never knows which. Per tick, top to bottom:
+
+1. **Retarget** the newest human frame (:class:`~nao_imitation_env.retarget.Retargeter`):
+   scaled hand, swing-foot, base and head targets in the support frame, the human-mapped joint
+   angles, the CoM reference (thesis eq. 3.10 to 3.13) and the support phase.
+2. **Support**: the robot's soles stay where they stand (planned poses in the controller's
+   world, a floor frame fixed at :meth:`Controller.reset`). The support frame of the targets'
+   phase places the targets in that world; the support polygon is built from the planned soles
+   of the robot's *contact* phase, which follows the targets' phase only once the balance
+   filter's CoM and DCM are over the stance foot (a foot is never lifted before that).
+3. **Balance**: the CoM reference, plus the bounded learned residual and the measured
+   centre-of-pressure feedback, goes through the LIPM balance filter, whose ZMP stays inside the
+   shrunk polygon (:class:`~nao_imitation_env.balance.BalanceFilter`).
+4. **HQP**: the strict hierarchy of DESIGN.md (:func:`~nao_imitation_env.hqp.build_imitation_stack`)
+   gives the generalized velocity ``v``; the plan advances ``q <- q (+) v dt``.
+5. **Safety**: the plan's joint angles pass the safety layer (limits, rates, NaN, stale
+   reference) and become the :class:`~nao_imitation_env.control.state.JointCommand`.
+
+Measurements (closing the loop): every tick the measured torso tilt (IMU) and centre of pressure
+(FSRs, in the planned sole frames) are compared with the plan. The CoP error shifts the balance
+filter's reference (``cop_feedback_gain``, bounded), and a tilt beyond ``tipping_tilt_rad``
+switches the controller to *tipping*: the human is ignored and the command holds the last safe
+pose, then returns to ``stand`` within the rate limits, so a tipping robot is noticed from the
+measurements, not from the plan.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from nao_imitation_env.balance.filter import BalanceFilter, BalanceFilterConfig, BalanceOutput
+from nao_imitation_env.balance.phase import SupportPhase
+from nao_imitation_env.balance.planar import support_frame_pose, transform_points
+from nao_imitation_env.balance.support_polygon import SupportPolygon
+from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
+from nao_imitation_env.control.state import JointCommand, RobotState
+from nao_imitation_env.hqp import HierarchicalQP, SolveResult, build_imitation_stack
+from nao_imitation_env.hqp.joints import one_dof_joint_names
+from nao_imitation_env.human.frame import HumanFrame
+from nao_imitation_env.retarget import RetargetConfig, Retargeter, Targets
+from nao_imitation_env.robot import constants as nao
+from nao_imitation_env.robot.model import NaoModel
+
+_PHASE_NAME = {
+    SupportPhase.DOUBLE: "double",
+    SupportPhase.LEFT: "left",
+    SupportPhase.RIGHT: "right",
+}
+_LEG_JOINTS = tuple(n for n in nao.JOINT_NAMES if "Hip" in n or "Knee" in n or "Ankle" in n)
+_FSR_ORDER = ("FL", "FR", "RL", "RR")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Settings of :class:`Controller` (SI units).
+
+    Attributes:
+        control_rate_hz: ticks per second (50 as ALMotion; 100 as the DCM).
+        balance: the LIPM balance filter (margins, residual bound, CoM height).
+        safety: the safety layer (limit margin, velocity scale, stale reference).
+        retarget: the retargeter (scaling, bounds, support phases).
+        com_margin_m: the HQP keeps the CoM inside the support polygon shrunk by this.
+        lift_margin_m: the CoM and DCM must be this far inside the stance sole before a foot
+            is lifted.
+        cop_feedback_gain: fraction of the measured CoP error (measured - planned ZMP) taken
+            off the CoM reference each tick (0 disables).
+        cop_feedback_bound_m: bound of that correction per axis.
+        tipping_tilt_rad: measured torso tilt beyond the plan's at which the robot counts as
+            tipping (imitation stops, the safety layer returns to ``stand``).
+        min_foot_force_n: a foot carrying less than this has no centre of pressure.
+    """
+
+    control_rate_hz: float = 50.0
+    balance: BalanceFilterConfig = field(default_factory=BalanceFilterConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    retarget: RetargetConfig = field(default_factory=RetargetConfig)
+    com_margin_m: float = 0.015
+    lift_margin_m: float = 0.02
+    cop_feedback_gain: float = 0.0
+    cop_feedback_bound_m: float = 0.02
+    tipping_tilt_rad: float = math.radians(25.0)
+    min_foot_force_n: float = 2.0
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """What one :meth:`Controller.step` did, for metrics, plots and the Gymnasium observation.
+
+    Frames: "world" is the controller's floor frame (origin on the floor midway between the soles
+    at :meth:`Controller.reset`, x forward, z up); "support" is the support frame of the targets.
+
+    Attributes:
+        time_s: the tick's time (the robot state's clock), s.
+        targets: the retargeter's output used this tick (None before the first human frame).
+        new_frame: a new human frame arrived this tick.
+        support_phase: the robot's contact phase (0 double, 1 left, 2 right).
+        support_pose_world: (3,) the targets' support frame (x_m, y_m, yaw_rad).
+        polygon_world: the support polygon of the contact phase (unshrunk).
+        com_ref_world_m: (2,) the balance filter's CoM reference (the HQP's CoM target).
+        zmp_ref_world_m: (2,) its ZMP.
+        com_plan_world_m: (3,) the plan's CoM after this tick.
+        cop_world_m: (2,) measured centre of pressure, or None if the feet carry no load.
+        hands_target_world_m, hands_plan_world_m: (2, 3) hand targets and the plan's hands.
+        hands_target_support_m: (2, 3) hand targets in the support frame.
+        swing_foot_target_world_m: (3,) or None.
+        q_human_rad: (24,) human-mapped joint angles (JOINT_NAMES order).
+        q_plan_rad: (24,) the plan's joint angles after this tick (before the safety layer).
+        q_plan: (31,) the plan's full pinocchio configuration (floating base first).
+        hqp: the solver's result (per-level diagnostics).
+        balance: the balance filter's output.
+        tipping: the measurements say the robot is tipping; imitation is suspended.
+        step_ms: compute time of this tick, ms.
+    """
+
+    time_s: float
+    targets: Targets | None
+    new_frame: bool
+    support_phase: SupportPhase
+    support_pose_world: np.ndarray
+    polygon_world: SupportPolygon
+    com_ref_world_m: np.ndarray
+    zmp_ref_world_m: np.ndarray
+    com_plan_world_m: np.ndarray
+    cop_world_m: np.ndarray | None
+    hands_target_world_m: np.ndarray
+    hands_plan_world_m: np.ndarray
+    hands_target_support_m: np.ndarray
+    swing_foot_target_world_m: np.ndarray | None
+    q_human_rad: np.ndarray
+    q_plan_rad: np.ndarray
+    q_plan: np.ndarray
+    hqp: SolveResult | None
+    balance: BalanceOutput | None
+    tipping: bool
+    step_ms: float
+
+
+def _planar(placement: pin.SE3) -> np.ndarray:
+    """(x_m, y_m, yaw_rad) of an SE3 placement on the floor plane."""
+    r = placement.rotation
+    return np.array(
+        [placement.translation[0], placement.translation[1], math.atan2(r[1, 0], r[0, 0])]
+    )
+
+
+def _flat(placement: pin.SE3) -> pin.SE3:
+    """The placement put flat on the floor: z = 0, roll = pitch = 0, same x, y and yaw."""
+    x, y, yaw = _planar(placement)
+    return pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, yaw), np.array([x, y, 0.0]))
+
+
+def _rot_z(yaw_rad: float) -> np.ndarray:
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def tilt_rad(quat_wxyz: np.ndarray) -> float:
+    """Angle between a body's z axis and the world's vertical, rad."""
+    w, x, y, z = (float(v) for v in quat_wxyz)
+    zz = 1.0 - 2.0 * (x * x + y * y)  # (R e_z) . e_z
+    norm = w * w + x * x + y * y + z * z
+    return math.acos(max(-1.0, min(1.0, zz / norm if norm > 0 else 1.0)))
+
+
+class Controller:
+    """Human frame and robot state in, safe joint command out (see the module docstring).
+
+    Args:
+        nao: the loaded robot model (MuJoCo and pinocchio).
+        config: settings.
+
+    Call :meth:`reset` with the first measured state, then :meth:`step` every control tick.
+    """
+
+    def __init__(self, nao_model: NaoModel, config: ControllerConfig | None = None) -> None:
+        self.nao = nao_model
+        self.config = config or ControllerConfig()
+        self.dt_s = self.config.dt_s
+        model = nao_model.pin_model
+        self._model = model
+        self._data = model.createData()
+        self.stack = build_imitation_stack(
+            model,
+            left_foot=nao.SOLE_SITES["left"],
+            right_foot=nao.SOLE_SITES["right"],
+            left_hand=nao.HAND_SITES["left"],
+            right_hand=nao.HAND_SITES["right"],
+            head="Head",
+            base="torso",
+            leg_joints=_LEG_JOINTS,
+            coupled_joints=nao.HIP_YAW_PITCH_PAIR,
+            velocity_limits_rad_s=dict(zip(nao.JOINT_NAMES, nao.V_MAX_RAD_S, strict=True)),
+            velocity_scale=self.config.safety.velocity_scale,
+            position_margin_rad=self.config.safety.position_margin_rad,
+        )
+        self._reorder_levels()
+        self.solver = HierarchicalQP(model, self.stack.levels, self.dt_s)
+        # JOINT_NAMES order -> the joint task's order (pinocchio's).
+        tracked = one_dof_joint_names(model)
+        self._to_tracked = np.array([nao.JOINT_NAMES.index(n) for n in tracked])
+        self._sole_ids = [nao_model.pin_frame_id(s) for s in nao.SOLE_SITES.values()]
+        self._hand_ids = [nao_model.pin_frame_id(s) for s in nao.HAND_SITES.values()]
+        self._fsr_xy = self._fsr_positions_in_sole()
+        self.safety = SafetyLayer(self.dt_s, nao_model.stand_joints_rad(), self.config.safety)
+        self.balance = BalanceFilter(self.config.balance)
+        self.retargeter = Retargeter(config=self.config.retarget)
+        self.last: StepInfo | None = None
+        self._q: np.ndarray | None = None
+
+    # -- set-up ----------------------------------------------------------------------------------
+    def _reorder_levels(self) -> None:
+        import dataclasses
+
+        lv = {l.name: l for l in self.stack.levels}
+        st = self.stack
+        fb = dataclasses.replace(
+            lv["feet_base"], tasks=[st.left_foot_swing, st.right_foot_swing, st.base_height]
+        )
+        from nao_imitation_env.hqp import Level
+
+        bo = Level("base_orientation", tasks=[st.base_orientation], damping=lv["feet_base"].damping)
+        self.stack.levels = [
+            lv["hard"],
+            lv["balance"],
+            fb,
+            lv["hands_head"],
+            bo,
+            lv["joints"],
+            lv["regularisation"],
+        ]
+
+    def _fsr_positions_in_sole(self) -> np.ndarray:
+        """(2, 4, 2) FSR xy in each sole frame (left, right; FL, FR, RL, RR)."""
+        out = np.zeros((2, 4, 2))
+        q = self.nao.stand_q()
+        pin.framesForwardKinematics(self._model, self._data, q)
+        for k, side in enumerate("LR"):
+            sole = self._data.oMf[self._sole_ids[k]]
+            for i, corner in enumerate(_FSR_ORDER):
+                fid = self.nao.pin_frame_id(f"{side}Fsr{corner}")
+                out[k, i] = (sole.actInv(self._data.oMf[fid])).translation[:2]
+        return out
+
+    def reset(self, state: RobotState) -> None:
+        """Start from the measured joint angles, the soles put flat on the floor.
+
+        The controller's world is the floor frame midway between the soles; the balance filter
+        starts at the plan's CoM; the retargeter recalibrates on the next human frames.
+        """
+        q = self.nao.stand_q()
+        q_meas = np.asarray(state.q_rad, dtype=float)
+        if q_meas.shape == (nao.N_JOINTS,) and np.all(np.isfinite(q_meas)):
+            q[self.nao.pin_q_idx] = np.clip(q_meas, nao.Q_MIN_RAD, nao.Q_MAX_RAD)
+        left_hyp, right_hyp = (
+            self.nao.pin_q_idx[nao.JOINT_NAMES.index(n)] for n in nao.HIP_YAW_PITCH_PAIR
+        )
+        q[right_hyp] = q[left_hyp]  # one motor: the left wins, as on NAO
+        # Put the base so that the soles' midpoint is at the origin, flat (the mean sole frame).
+        q[:7] = np.array([0, 0, 0, 0, 0, 0, 1.0])
+        pin.framesForwardKinematics(self._model, self._data, q)
+        soles = [self._data.oMf[i] for i in self._sole_ids]
+        mid = pin.SE3.Interpolate(soles[0], soles[1], 0.5)
+        base = mid.inverse()
+        # Keep the base's yaw zero in the world: the world x axis is the feet's mean heading.
+        q[:7] = pin.SE3ToXYZQUAT(base)
+        pin.framesForwardKinematics(self._model, self._data, q)
+        self._q = q
+        self._soles_world = [_flat(self._data.oMf[i]) for i in self._sole_ids]
+        self._contact = SupportPhase.DOUBLE
+        self.stack.set_support("double")
+        self.stack.left_foot_fixed.set_target(self._soles_world[0])
+        self.stack.right_foot_fixed.set_target(self._soles_world[1])
+        self.stack.posture.set_target(self.nao.stand_q())
+        self.solver.state.update(q)
+        self.stack.base_height.set_target_from_state(self.solver.state)
+        self.stack.base_orientation.set_target_from_state(self.solver.state)
+        self.stack.head_orientation.set_target_from_state(self.solver.state)
+        self.stack.left_hand.set_target_from_state(self.solver.state)
+        self.stack.right_hand.set_target_from_state(self.solver.state)
+        self.stack.com.set_target(self.solver.state.com_world_m[:2])
+        self.stack.joints.set_target(q[self.nao.pin_q_idx][self._to_tracked])
+        self.balance.reset(self.solver.state.com_world_m[:2].copy())
+        self.retargeter = Retargeter(config=self.config.retarget)
+        self.safety.reset(q[self.nao.pin_q_idx], state.time_s)
+        self._targets: Targets | None = None
+        self._last_sample: tuple[int, float] | None = None
+        self._tipping = False
+        self._cop_correction = np.zeros(2)
+        self.last = None
+
+    # -- one tick --------------------------------------------------------------------------------
+    def step(
+        self,
+        frame: HumanFrame | None,
+        state: RobotState,
+        residual_com_m: np.ndarray | None = None,
+    ) -> JointCommand:
+        """One control tick: the newest human frame (or None) and the measured state in, the
+        joint command out. ``residual_com_m`` (2,) is the learned CoM correction in the support
+        frame (bounded by the balance filter)."""
+        if self._q is None:
+            raise RuntimeError("Controller.reset(state) must be called before step()")
+        t0 = time.perf_counter()
+        new_frame = self._retarget(frame)
+        targets = self._targets
+        planned_tilt = tilt_rad(self._torso_quat_wxyz())
+        if tilt_rad(state.torso_quat_wxyz) - planned_tilt > self.config.tipping_tilt_rad:
+            self._tipping = True
+
+        support_phase = targets.support_phase if targets is not None else SupportPhase.DOUBLE
+        support_pose = support_frame_pose(support_phase, *self._sole_poses())
+        self._update_contact(targets)
+        polygon = SupportPolygon.from_feet(self._contact, *self._sole_poses(), frame="world")
+        cop = self._measured_cop(state)
+
+        balance_out = None
+        hqp = None
+        if targets is not None and not self._tipping:
+            balance_out = self._balance(targets, support_pose, polygon, cop, residual_com_m)
+            self._set_hqp_targets(targets, support_pose, balance_out, polygon)
+            hqp = self.solver.solve(self._q)
+            self._q = hqp.q_next
+        q_plan_rad = self._q[self.nao.pin_q_idx].copy()
+        command = self.safety.filter(
+            q_plan_rad, state.time_s, new_reference=new_frame and not self._tipping
+        )
+        if not np.array_equal(command.q_cmd_rad, q_plan_rad):
+            # The plan follows what is really commanded (clamped, rate-limited or held).
+            self._q[self.nao.pin_q_idx] = command.q_cmd_rad
+        self.last = self._info(
+            state, targets, new_frame, support_pose, polygon, balance_out, cop, hqp, q_plan_rad, t0
+        )
+        return command
+
+    # -- the pieces of a tick ----------------------------------------------------------------------
+    def _retarget(self, frame: HumanFrame | None) -> bool:
+        """Feed a new frame to the retargeter; True if it was new."""
+        if frame is None:
+            return False
+        key = (frame.sample, frame.time_s)
+        if key == self._last_sample:
+            return False
+        self._last_sample = key
+        targets = self.retargeter.step(frame)
+        if targets is None:
+            return False
+        self._targets = targets
+        return bool(targets.valid)
+
+    def _sole_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        return _planar(self._soles_world[0]), _planar(self._soles_world[1])
+
+    def _update_contact(self, targets: Targets | None) -> None:
+        """Follow the targets' phase: lift a foot only with the CoM and DCM over the other one;
+        put it down (flat, where it is) as soon as the targets return to double support."""
+        wanted = targets.support_phase if targets is not None else SupportPhase.DOUBLE
+        if wanted == self._contact:
+            return
+        if wanted == SupportPhase.DOUBLE or self._contact != SupportPhase.DOUBLE:
+            # Landing (or a direct swap): the swing foot becomes a support foot where it is.
+            self.solver.state.update(self._q)
+            for k in range(2):
+                if not self._is_stance(k, self._contact):
+                    self._soles_world[k] = _flat(
+                        self.solver.state.frame_placement(self._sole_ids[k])
+                    )
+            self._set_contact(SupportPhase.DOUBLE)
+            if wanted == SupportPhase.DOUBLE:
+                return
+        stance = SupportPolygon.from_feet(wanted, *self._sole_poses(), frame="world")
+        inner = stance.shrink(self.config.lift_margin_m)
+        com = self.balance.com_m
+        dcm = self.balance.dcm_m
+        if com is not None and inner.contains(com) and inner.contains(dcm):
+            self._set_contact(wanted)
+
+    @staticmethod
+    def _is_stance(k: int, phase: SupportPhase) -> bool:
+        return phase == SupportPhase.DOUBLE or (phase == SupportPhase.LEFT) == (k == 0)
+
+    def _set_contact(self, phase: SupportPhase) -> None:
+        self._contact = phase
+        self.stack.set_support(_PHASE_NAME[phase])
+        self.stack.left_foot_fixed.set_target(self._soles_world[0])
+        self.stack.right_foot_fixed.set_target(self._soles_world[1])
+
+    def _measured_cop(self, state: RobotState) -> np.ndarray | None:
+        """Centre of pressure (world xy) from the FSRs, placed in the planned sole frames."""
+        forces = (np.asarray(state.fsr_left_n, float), np.asarray(state.fsr_right_n, float))
+        total = 0.0
+        moment = np.zeros(2)
+        for k in range(2):
+            f = np.where(np.isfinite(forces[k]), np.maximum(forces[k], 0.0), 0.0)
+            fk = float(f.sum())
+            if fk < self.config.min_foot_force_n:
+                continue
+            local = f @ self._fsr_xy[k] / fk
+            moment += fk * transform_points(_planar(self._soles_world[k]), local)
+            total += fk
+        if total < self.config.min_foot_force_n:
+            return None
+        return moment / total
+
+    def _balance(
+        self,
+        targets: Targets,
+        support_pose: np.ndarray,
+        polygon: SupportPolygon,
+        cop: np.ndarray | None,
+        residual_com_m: np.ndarray | None,
+    ) -> BalanceOutput:
+        rot = _rot_z(float(support_pose[2]))[:2, :2]
+        reference = transform_points(support_pose, targets.com_ref_support_m)
+        if cop is not None and self.last is not None and self.config.cop_feedback_gain > 0:
+            error = cop - self.last.zmp_ref_world_m
+            bound = self.config.cop_feedback_bound_m
+            self._cop_correction = np.clip(
+                self._cop_correction - self.config.cop_feedback_gain * error, -bound, bound
+            )
+            reference = reference + self._cop_correction
+        residual = None if residual_com_m is None else rot @ np.asarray(residual_com_m, float)
+        target_polygon = None
+        if self._contact == SupportPhase.DOUBLE and targets.support_phase != SupportPhase.DOUBLE:
+            target_polygon = SupportPolygon.from_feet(
+                targets.support_phase, *self._sole_poses(), frame="world"
+            )
+        elif targets.com_target_phase is not None:
+            target_polygon = SupportPolygon.from_feet(
+                targets.com_target_phase, *self._sole_poses(), frame="world"
+            )
+        return self.balance.step(
+            reference, polygon, self.dt_s, residual_m=residual, target_polygon=target_polygon
+        )
+
+    def _set_hqp_targets(
+        self,
+        targets: Targets,
+        support_pose: np.ndarray,
+        balance_out: BalanceOutput,
+        polygon: SupportPolygon,
+    ) -> None:
+        stack = self.stack
+        yaw = float(support_pose[2])
+        rz = _rot_z(yaw)
+        origin = np.array([support_pose[0], support_pose[1], 0.0])
+        stack.com.set_target(balance_out.com_next_m)
+        stack.com_polygon.set_vertices(polygon.shrink(self.config.com_margin_m).vertices_m)
+        hands_world = targets.hands_support_m @ rz.T + origin
+        stack.left_hand.set_target_position(hands_world[0])
+        stack.right_hand.set_target_position(hands_world[1])
+        stack.base_height.set_target_position(np.array([0.0, 0.0, targets.base_height_m]))
+        stack.base_orientation.set_target_rotation(rz @ targets.base_rotation_support)
+        stack.head_orientation.set_target_rotation(rz @ targets.head_rotation_support)
+        stack.joints.set_target(targets.q_human_rad[self._to_tracked])
+        if (
+            self._contact != SupportPhase.DOUBLE
+            and targets.swing_foot_position_support_m is not None
+        ):
+            swing = (
+                stack.right_foot_swing
+                if self._contact == SupportPhase.LEFT
+                else stack.left_foot_swing
+            )
+            swing.set_target(
+                pin.SE3(
+                    rz @ targets.swing_foot_rotation_support,
+                    rz @ targets.swing_foot_position_support_m + origin,
+                )
+            )
+        self._hands_target_world = hands_world
+
+    def _torso_quat_wxyz(self) -> np.ndarray:
+        x, y, z, w = self._q[3:7]
+        return np.array([w, x, y, z])
+
+    def _info(
+        self,
+        state: RobotState,
+        targets: Targets | None,
+        new_frame: bool,
+        support_pose: np.ndarray,
+        polygon: SupportPolygon,
+        balance_out: BalanceOutput | None,
+        cop: np.ndarray | None,
+        hqp: SolveResult | None,
+        q_plan_rad: np.ndarray,
+        t0: float,
+    ) -> StepInfo:
+        st = self.solver.state
+        st.update(self._q)
+        hands_plan = np.array([st.frame_placement(i).translation for i in self._hand_ids])
+        com_plan = st.com_world_m.copy()
+        if targets is not None:
+            rz = _rot_z(float(support_pose[2]))
+            origin = np.array([support_pose[0], support_pose[1], 0.0])
+            hands_target = targets.hands_support_m @ rz.T + origin
+            hands_support = targets.hands_support_m.copy()
+            q_human = targets.q_human_rad.copy()
+            swing = None
+            if (
+                self._contact != SupportPhase.DOUBLE
+                and targets.swing_foot_position_support_m is not None
+            ):
+                swing = rz @ targets.swing_foot_position_support_m + origin
+        else:
+            hands_target = hands_plan.copy()
+            hands_support = np.full((2, 3), np.nan)
+            q_human = q_plan_rad.copy()
+            swing = None
+        com_ref = balance_out.com_m if balance_out is not None else com_plan[:2].copy()
+        zmp_ref = balance_out.zmp_m if balance_out is not None else com_plan[:2].copy()
+        return StepInfo(
+            time_s=float(state.time_s),
+            targets=targets,
+            new_frame=new_frame,
+            support_phase=self._contact,
+            support_pose_world=support_pose,
+            polygon_world=polygon,
+            com_ref_world_m=com_ref,
+            zmp_ref_world_m=zmp_ref,
+            com_plan_world_m=com_plan,
+            cop_world_m=cop,
+            hands_target_world_m=hands_target,
+            hands_plan_world_m=hands_plan,
+            hands_target_support_m=hands_support,
+            swing_foot_target_world_m=swing,
+            q_human_rad=q_human,
+            q_plan_rad=q_plan_rad,
+            q_plan=self._q.copy(),
+            hqp=hqp,
+            balance=balance_out,
+            tipping=self._tipping,
+            step_ms=(time.perf_counter() - t0) * 1e3,
+        )
