@@ -7,6 +7,8 @@ Each module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``main(ar
 COMMANDS: dict[str, str] = {
     "model": "model",
     "stand": "stand",
+    "run": "run",
+    "evaluate": "evaluate",
     "stream": "stream",
     "listen": "listen",
     "info": "info",

@@ -3,19 +3,24 @@
 Per control tick (period T, 20 ms at 50 Hz), top to bottom::
 
     frame   = source.latest(t)                       # TakeSource: the take at speed s
-    state   = sim.read_state()                       # encoders, IMU, FSRs (no ground truth)
-    command = controller.step(frame, state, residual_com_m)
-    command = safety.filter(command.q_cmd_rad, t, new_reference=frame is new)
+    command = controller.step(frame, state, residual_com_m)   # ends in its SafetyLayer
     sim.send(command); sim.wait_next_tick()          # physics: T / dt steps
-    metrics.add(sim.ground_truth(), what the controller aimed at)
+    state   = sim.read_state()                       # encoders, IMU, FSRs (no ground truth)
+    metrics.add(sim.ground_truth(), what the controller aimed at, the command sent)
 
-The take starts after ``settle_s`` of holding ``stand`` (through the safety layer), so the seeded
+The take starts after ``settle_s`` of holding ``stand`` (through a safety layer), so the seeded
 start offsets have died out when imitation begins. The episode ends with the take or at the
 first fall. Nothing in the loop but the metrics reads the ground truth.
+
+Frames: the controller plans in its own floor frame (the soles' mid frame at
+:meth:`Controller.reset`); the simulator's world differs by the seeded start offset. The
+metrics compare in the simulator's world, so the loop maps the controller's targets through
+the planar pose of that mid frame, measured once at reset from the ground truth.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable
@@ -25,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from nao_imitation_env.balance.phase import SupportPhase
 from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
 from nao_imitation_env.evaluation.metrics import EpisodeMetrics
 from nao_imitation_env.human.frame import HumanFrame
@@ -64,19 +70,54 @@ class EpisodeConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
 
 
-def _metric_targets(info: Any) -> dict[str, Any]:
-    """What :meth:`EpisodeMetrics.add` needs from the controller's ``last`` step info."""
+def controller_frame_in_world(truth: GroundTruth) -> np.ndarray:
+    """Planar pose (x_m, y_m, yaw_rad) of the controller's floor frame in the simulator's world:
+    the midpoint of the two sole sites, heading the mean of the feet's headings."""
+    mid = 0.5 * (truth.sole_world_m[0, :2] + truth.sole_world_m[1, :2])
+    yaw_l, yaw_r = truth.foot_pose_world[:, 2]
+    yaw = yaw_l + 0.5 * math.remainder(yaw_r - yaw_l, 2.0 * math.pi)
+    return np.array([mid[0], mid[1], yaw])
+
+
+class _ToWorld:
+    """Maps controller-frame points to the simulator's world: ``p_w = R(yaw) p_c + (x, y, 0)``."""
+
+    def __init__(self, pose: np.ndarray) -> None:
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        self.rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self.origin = np.array([pose[0], pose[1], 0.0])
+
+    def points(self, p: np.ndarray | None) -> np.ndarray | None:
+        """(..., 3) or (..., 2) points (xy only for 2-D)."""
+        if p is None:
+            return None
+        p = np.asarray(p, dtype=float)
+        if p.shape[-1] == 2:
+            return p @ self.rot[:2, :2].T + self.origin[:2]
+        return p @ self.rot.T + self.origin
+
+
+def _metric_targets(info: Any, to_world: _ToWorld) -> dict[str, Any]:
+    """What :meth:`EpisodeMetrics.add` needs from the controller's ``last`` step info, in the
+    simulator's world."""
     if info is None:
         return {}
-    swing_target = getattr(info, "swing_foot_target_world_m", None)
+    swing = info.swing_foot_target_world_m
+    # In single support on the left the right foot swings, and vice versa.
+    swing_side = {SupportPhase.LEFT: "right", SupportPhase.RIGHT: "left"}.get(
+        SupportPhase(info.support_phase)
+    )
+    human_driven = info.targets is not None
     return {
-        "hand_targets_world_m": getattr(info, "hand_targets_world_m", None),
-        "swing_foot_target_world_m": swing_target,
-        "swing_side": getattr(info, "swing_side", None) if swing_target is not None else None,
-        "q_human_rad": getattr(info, "q_human_rad", None),
-        "com_ref_world_m": getattr(info, "com_ref_world_m", None),
-        "zmp_ref_world_m": getattr(info, "zmp_ref_world_m", None),
-        "step_ms": getattr(info, "step_ms", None),
+        "hand_targets_world_m": to_world.points(info.hands_target_world_m)
+        if human_driven
+        else None,
+        "swing_foot_target_world_m": to_world.points(swing) if swing_side else None,
+        "swing_side": swing_side,
+        "q_human_rad": info.q_human_rad if human_driven else None,
+        "com_ref_world_m": to_world.points(info.com_ref_world_m),
+        "zmp_ref_world_m": to_world.points(info.zmp_ref_world_m),
+        "step_ms": info.step_ms,
     }
 
 
@@ -113,66 +154,59 @@ class ClosedLoop:
             noise=self.config.noise,
         )
         self.controller = Controller(
-            self.nao, config=ControllerConfig(control_rate_hz=self.config.control_rate_hz)
-        )
-        self.safety = SafetyLayer(
-            self.sim.control_period_s, self.nao.stand_joints_rad(), self.config.safety
+            self.nao,
+            config=ControllerConfig(
+                control_rate_hz=self.config.control_rate_hz, safety=self.config.safety
+            ),
         )
         self.source: TakeSource | None = None
         self.metrics: EpisodeMetrics | None = None
         self.state = None
         self.frame: HumanFrame | None = None
         self.truth: GroundTruth | None = None
-        self._last_frame_time_s: float | None = None
+        self.to_world: _ToWorld | None = None
 
     # -- the loop ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
         """Start pose (seeded offsets), settle on ``stand``, then start the take."""
         if seed is not None:
             self.seed = int(seed)
-        sim, safety = self.sim, self.safety
+        sim = self.sim
         state = sim.reset(seed=self.seed)
-        safety.reset(state.q_rad, state.time_s)
+        settle = SafetyLayer(sim.control_period_s, self.nao.stand_joints_rad(), self.config.safety)
+        settle.reset(state.q_rad, state.time_s)
         stand = self.nao.stand_joints_rad()
         for _ in range(round(self.config.settle_s / sim.control_period_s)):
-            sim.send(safety.filter(stand, sim.time_s, new_reference=True))
+            sim.send(settle.filter(stand, sim.time_s, new_reference=True))
             sim.wait_next_tick()
         self.state = sim.read_state()
+        self.truth = sim.ground_truth()
         self.controller.reset(self.state)
+        self.to_world = _ToWorld(controller_frame_in_world(self.truth))
         self.source = TakeSource(self.take, self.speed, start_s=sim.time_s)
         self.metrics = EpisodeMetrics(
             sim.control_period_s,
             start_time_s=sim.time_s,
-            q_start_cmd_rad=safety.last_command_rad,
+            q_start_cmd_rad=settle.last_command_rad,
             record_trace=self.record_trace,
         )
-        self.truth = sim.ground_truth()
         self.frame = None
-        self._last_frame_time_s = None
 
     def tick(self, residual_com_m: np.ndarray | None = None) -> GroundTruth:
         """One control tick; returns the ground truth after it (for metrics and rewards)."""
         sim, source = self.sim, self.source
         if source is None or self.metrics is None:
             raise RuntimeError("ClosedLoop.reset() must come first")
-        now = sim.time_s
-        frame = source.latest(now)
-        fresh = frame is not None and frame.time_s != self._last_frame_time_s
-        if fresh:
-            self._last_frame_time_s = frame.time_s
-        self.frame = frame
-
-        command = self.controller.step(frame, self.state, residual_com_m=residual_com_m)
-        safe = self.safety.filter(
-            command.q_cmd_rad, now, new_reference=fresh, stiffness=command.stiffness
-        )
-        sim.send(safe)
+        self.frame = source.latest(sim.time_s)
+        command = self.controller.step(self.frame, self.state, residual_com_m=residual_com_m)
+        sim.send(command)
         sim.wait_next_tick()
-
         self.state = sim.read_state()
         self.truth = sim.ground_truth()
         self.metrics.add(
-            self.truth, q_cmd_rad=safe.q_cmd_rad, **_metric_targets(self.controller.last)
+            self.truth,
+            q_cmd_rad=command.q_cmd_rad,
+            **_metric_targets(self.controller.last, self.to_world),
         )
         return self.truth
 
@@ -186,6 +220,7 @@ class ClosedLoop:
     def result(self, take_name: str, policy_name: str) -> dict[str, Any]:
         """The episode record of ``report.json`` (EPISODE_FIELDS, then diagnostics)."""
         metrics = self.metrics.result()
+        safety = self.controller.safety
         return {
             "take": take_name,
             "speed": self.speed,
@@ -194,10 +229,10 @@ class ClosedLoop:
             **{k: metrics[k] for k in metrics if k not in ("ticks", "fall_reason")},
             "fall_reason": metrics["fall_reason"],
             "ticks": metrics["ticks"],
-            "clamped_count": self.safety.clamped_count,
-            "rejected_count": self.safety.rejected_count,
-            "stale_ticks": self.safety.stale_ticks,
-            "safety_limit_violations": self.safety.limit_violations,
+            "clamped_count": safety.clamped_count,
+            "rejected_count": safety.rejected_count,
+            "stale_ticks": safety.stale_ticks,
+            "safety_limit_violations": safety.limit_violations,
         }
 
     def close(self) -> None:
