@@ -102,7 +102,7 @@ def build_imitation_stack(
     posture_weight: float = 0.1,
     damping_weight: float = 1e-2,
     max_polygon_edges: int = 8,
-    joint_tracking_gain: float = 1.0,
+    joint_tracking_gain: float = 0.3,
     balance_damping: float = 1e-2,
     feet_base_damping: float = 1e-2,
     limb_damping: float = 5e-2,
@@ -120,8 +120,12 @@ def build_imitation_stack(
         velocity_scale: fraction of the velocity limits used.
         velocity_limits_rad_s: joint name -> velocity limit; default the model's own
             (``model.velocityLimit``; MJCF files usually carry none).
-        joint_tracking_gain: gain of the joint-tracking task (1: reach ``q_des`` in one step,
-            the thesis' ``min ||q + v dt - q_human||``).
+        joint_tracking_gain: gain of the joint-tracking task. 1 is the literal
+            ``min ||q + v dt - q_human||`` (reach ``q_des`` in one step); human-mapped angles
+            never agree exactly with the hand and CoM targets above them, and with gain 1 a
+            0.13 rad disagreement asks a NAO knee for its full 6.4 rad/s every tick, whose
+            second-order effect moves the stance foot. 0.3 (time constant ~3 ticks) keeps the
+            stance foot within 1 mm in the stepping scenario.
         balance_damping, feet_base_damping, limb_damping: damped-least-squares ``lambda`` of
             the balance (and regularisation) level, the feet/base level, and the hands/head and
             joint levels. The limb value is larger because a hand position barely depends on

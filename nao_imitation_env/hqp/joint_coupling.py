@@ -18,20 +18,27 @@ from nao_imitation_env.hqp.task import Task
 
 
 class JointCoupling(Task):
-    """Equality ``q_a = q_b`` between two 1-DoF joints (one row)."""
+    """Equality ``q_a = q_b`` between two 1-DoF joints (one row).
+
+    The default weight is high (1e3): joint bounds never conflict with the coupling (equal
+    angles have equal bounds), but if the hard level cannot meet everything (a joint outside
+    its limits while both feet are held) the coupling, a mechanical fact, gives way last.
+    """
 
     def __init__(
         self,
         model: pin.Model,
         joint_a: str,
         joint_b: str,
-        weight: float = 1.0,
+        weight: float = 1e3,
         gain: float = 1.0,
         name: str | None = None,
     ) -> None:
         if joint_a == joint_b:
             raise HqpError(f"JointCoupling needs two different joints, got {joint_a!r} twice")
-        (self.iq_a, self.iq_b), (self.iv_a, self.iv_b) = joint_indices(model, [joint_a, joint_b])
+        #: (2,) configuration and velocity indices of (a, b).
+        self.idx_q, self.idx_v = joint_indices(model, [joint_a, joint_b])
+        (self.iq_a, self.iq_b), (self.iv_a, self.iv_b) = self.idx_q, self.idx_v
         self.joints = (joint_a, joint_b)
         self._row = np.zeros((1, model.nv))
         self._row[0, self.iv_a], self._row[0, self.iv_b] = 1.0, -1.0

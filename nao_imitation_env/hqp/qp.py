@@ -29,6 +29,14 @@ DEFAULT_SETTINGS: dict[str, float | int | bool] = {
     "max_iter": 100,
 }
 
+#: Overrides for a second attempt when the first gives nothing usable: piqp's preconditioner
+#: (off above) solves some degenerate levels the plain set-up does not, and vice versa.
+RETRY_SETTINGS: dict[str, float | int | bool] = {
+    "preconditioner_iter": 10,
+    "preconditioner_scale_cost": True,
+    "max_iter": 250,
+}
+
 
 class DenseQP:
     """Reusable piqp dense solver.

@@ -9,9 +9,9 @@ import numpy as np
 #: Level statuses. ``solved``: optimal (its equality residual may be non-zero if the level
 #: conflicts with higher ones, that is the hierarchy at work). ``relaxed``: its inequalities (or,
 #: in the hard level, its equalities) could not be met; the best feasible violation was taken.
-#: ``failed``: the QP solver failed; the level and all below were skipped and the higher
-#: levels' solution kept. ``invalid``: a task or constraint produced NaN; the level was skipped.
-#: ``skipped``: nothing to do (no freedom left, or a higher level failed).
+#: ``failed``: piqp gave no usable answer (twice); the level keeps the higher levels' solution,
+#: its rows are held there, and the lower levels go on. ``invalid``: a task or constraint
+#: produced NaN; the level was skipped. ``skipped``: no freedom was left for the level.
 SOLVED, RELAXED, FAILED, INVALID, SKIPPED = "solved", "relaxed", "failed", "invalid", "skipped"
 DEGRADED_STATUSES = frozenset({RELAXED, FAILED, INVALID})
 

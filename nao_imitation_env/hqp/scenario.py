@@ -212,7 +212,7 @@ class ScriptedMotion:
         corners = np.vstack([self.setup.sole_corners_world(self.feet[s], s) for s in supporting])
         st.com_polygon.set_vertices(corners, margin_m=self.margin)
         st.com.set_target(com_ref)
-        lift = np.array([0.0, 0.0, 0.1 * size * np.sin(np.pi * swing)])
+        lift = np.array([0.0, 0.0, 0.1 * size * np.sin(np.pi * swing) ** 2])  # lands at rest
         for side, task in (("left", st.left_foot_swing), ("right", st.right_foot_swing)):
             task.set_target(pin.SE3(self.feet[side].rotation, self.feet[side].translation + lift))
         w = 2 * np.pi * t_s

@@ -44,7 +44,7 @@ import pinocchio as pin
 from nao_imitation_env.hqp.errors import HqpError
 from nao_imitation_env.hqp.level import Level
 from nao_imitation_env.hqp.nullspace import lstsq_nullspace
-from nao_imitation_env.hqp.qp import DenseQP
+from nao_imitation_env.hqp.qp import RETRY_SETTINGS, DenseQP
 from nao_imitation_env.hqp.result import (
     DEGRADED_STATUSES,
     FAILED,
@@ -80,8 +80,10 @@ class HierarchicalQP:
         rank_rtol: singular values below ``rank_rtol * sigma_max`` count as zero when freezing
             a level's rows.
         feasibility_tol: tolerance on inequalities when accepting a solution, velocity units.
-        hard_tol: residual of the hard level's tasks above which the step is degraded.
+        hard_tol: residual of the hard level's tasks (task units/s; 1e-5 m/s is 0.2 um per 20 ms
+            step) above which the step is degraded.
         slack_tol: slack norm above which a level is reported relaxed.
+        qp_settings: piqp settings overriding :data:`nao_imitation_env.hqp.qp.DEFAULT_SETTINGS`.
 
     Use :meth:`solve` once per control tick.
     """
@@ -97,8 +99,9 @@ class HierarchicalQP:
         regularization: float = 1e-8,
         rank_rtol: float = 1e-7,
         feasibility_tol: float = 1e-7,
-        hard_tol: float = 1e-6,
+        hard_tol: float = 1e-5,
         slack_tol: float = 1e-6,
+        qp_settings: dict[str, float | int | bool] | None = None,
     ) -> None:
         if not (np.isfinite(dt) and dt > 0):
             raise HqpError(f"dt must be a positive number of seconds, got {dt}")
@@ -156,7 +159,9 @@ class HierarchicalQP:
         self._inh_lower = np.zeros(n_ineq)
         self._inh_upper = np.zeros(n_ineq)
         self._n_inh = 0
-        self._qps = [DenseQP() for _ in levels]
+        self._qps = [DenseQP(qp_settings) for _ in levels]
+        # Second attempt with piqp's own preconditioning, for the rare level the first fails.
+        self._retry_qps = [DenseQP({**RETRY_SETTINGS, **(qp_settings or {})}) for _ in levels]
         self._identity = np.eye(nv)
         self._v_start = np.zeros(nv)
         self._lo_tol = np.full(nv, -np.inf)
@@ -183,14 +188,9 @@ class HierarchicalQP:
         basis = self._identity
         self._n_inh = 0
         diagnostics: list[LevelDiagnostics] = []
-        stopped = False
         for k, stack in enumerate(self._stacks):
-            if stopped:
-                diagnostics.append(_skipped(self.levels[k].name, basis.shape[1]))
-                continue
             diag, v, basis = self._solve_level(k, stack, v, basis)
             diagnostics.append(diag)
-            stopped = diag.status == FAILED
 
         fallback = not np.isfinite(v).all()
         if fallback:
@@ -268,7 +268,7 @@ class HierarchicalQP:
             slack_w = stack.slack_weight[active]
         else:
             con = lower = upper = slack_w = None
-        method, iterations = "none", 0
+        method, iterations, failed = "none", 0, False
         a_mat = weighted_jac @ basis
         z = None
         null = None
@@ -284,24 +284,17 @@ class HierarchicalQP:
                 ok = not _outside(con @ v_try, lower, upper, self._ftol)
             if not ok:
                 method = "qp"
-                x = self._solve_qp(k, a_mat, target, basis, v, con, lower, upper, slack_w)
-                iterations = self._qps[k].iterations
-                if x is not None:
+                x, iterations = self._solve_qp(
+                    k, a_mat, target, basis, v, con, lower, upper, slack_w
+                )
+                if x is None:
+                    # Keep the higher levels' solution for this level (z = 0), still hold its
+                    # rows there, and let the lower levels go on.
+                    failed = True
+                    z, v_try = np.zeros(n_z), v
+                else:
                     z = x[:n_z]
                     v_try = v + basis @ z
-                if x is None or not self._feasible(v_try, loose=True):
-                    slack = 0.0 if con is None else _violation_norm(con @ v, lower, upper)
-                    diag = LevelDiagnostics(
-                        name,
-                        FAILED,
-                        method,
-                        _norm(target),
-                        slack,
-                        time.perf_counter() - t0,
-                        iterations,
-                        n_z,
-                    )
-                    return diag, v, basis
             v = v_try
             if null is not None:
                 basis = basis @ null  # freeze J v of this level for all lower levels
@@ -320,7 +313,7 @@ class HierarchicalQP:
             np.maximum(upper, cv, out=self._inh_upper[n : n + p])
             self._n_inh = n + p
         relaxed = slack > self._slack_tol or (k == 0 and residual > self._hard_tol)
-        status = RELAXED if relaxed else (SOLVED if n_z else SKIPPED)
+        status = FAILED if failed else RELAXED if relaxed else SOLVED if n_z else SKIPPED
         elapsed = time.perf_counter() - t0
         diag = LevelDiagnostics(
             name, status, method, residual, slack, elapsed, iterations, basis.shape[1]
@@ -338,8 +331,9 @@ class HierarchicalQP:
         lower: np.ndarray | None,
         upper: np.ndarray | None,
         slack_w: np.ndarray | None,
-    ) -> np.ndarray | None:
-        """The level's QP over ``x = [z; s]`` (see the module docstring); None on failure."""
+    ) -> tuple[np.ndarray | None, int]:
+        """The level's QP over ``x = [z; s]`` (see the module docstring) and piqp's iteration
+        count; None if neither piqp set-up gave a usable answer."""
         n_z, n_s = basis.shape[1], (0 if con is None else con.shape[0])
         n_x = n_z + n_s
         p_mat = np.zeros((n_x, n_x), order="F")
@@ -377,7 +371,24 @@ class HierarchicalQP:
         keep[fixed] = np.abs(g_mat[fixed, :n_z]).max(axis=1, initial=0.0) > _ZERO_ROW
         if not keep.all():
             g_mat, h_l, h_u = np.asfortranarray(g_mat[keep]), h_l[keep], h_u[keep]
-        return self._qps[k].solve(p_mat, c_vec, g_mat, h_l, h_u)
+        # z = 0 with the slacks at the current violation is feasible: a usable answer must be
+        # feasible and no worse than it (piqp can stall, or claim infeasibility, on degenerate
+        # levels whose optimum sits at a vertex near z = 0).
+        x0 = np.zeros(n_x)
+        if n_s:
+            cv = con @ v
+            x0[n_z:] = cv - np.clip(cv, lower, upper)
+        f0 = 0.5 * x0 @ p_mat @ x0 + c_vec @ x0
+        iterations = 0
+        for qp in (self._qps[k], self._retry_qps[k]):
+            x = qp.solve(p_mat, c_vec, g_mat, h_l, h_u)
+            iterations += qp.iterations
+            if x is None:
+                continue
+            f = 0.5 * x @ p_mat @ x + c_vec @ x
+            if f <= f0 + 1e-9 * (1.0 + abs(f0)) and self._feasible(v + basis @ x[:n_z], loose=True):
+                return x, iterations
+        return None, iterations
 
 
 def _outside(values: np.ndarray, lower: np.ndarray, upper: np.ndarray, tol: float) -> bool:
@@ -394,7 +405,3 @@ def _violation_norm(cv: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> flo
     if cv.size == 0:
         return 0.0
     return float(np.linalg.norm(np.maximum(np.maximum(lower - cv, cv - upper), 0.0)))
-
-
-def _skipped(name: str, null_dim: int) -> LevelDiagnostics:
-    return LevelDiagnostics(name, SKIPPED, "none", np.nan, np.nan, 0.0, 0, null_dim)
