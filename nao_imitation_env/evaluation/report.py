@@ -271,7 +271,10 @@ def _finite(value: Any) -> Any:
 
 
 def _fmt(value: float | None, digits: int = 1) -> str:
-    return "–" if value is None else f"{value:.{digits}f}"
+    if value is None:
+        return "–"
+    text = f"{value:.{digits}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0.0 else text  # no "-0.0"
 
 
 def _write_atomic(path: Path, text: str) -> None:

@@ -1,0 +1,123 @@
+"""The closed loop on real takes: TakeSource -> Controller -> MujocoTransport, measured."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import PROJECT_ROOT
+
+from nao_imitation_env.evaluation.episode import run_episode
+from nao_imitation_env.evaluation.report import EPISODE_FIELDS, check_episode, load_report
+from nao_imitation_env.robot import NaoModel
+
+
+@pytest.fixture(scope="module")
+def nao() -> NaoModel:
+    return NaoModel.load()
+
+
+def take_named(real_takes, stem):
+    matches = [p for p in real_takes if p.stem == stem]
+    if not matches:
+        pytest.fail(f"real take {stem}.mvnx not in the takes folder")
+    return matches[0]
+
+
+def test_real_arm_take_in_closed_loop(real_takes, nao):
+    take = take_named(real_takes, "left_arm_up")
+    soles, hands = [], []
+
+    def watch(loop):
+        soles.append(loop.truth.sole_world_m.copy())
+        hands.append(loop.truth.hand_world_m.copy())
+
+    record = run_episode(take, 1.0, seed=0, nao=nao, on_tick=watch)
+    check_episode(record)
+    assert list(record)[: len(EPISODE_FIELDS)] == list(EPISODE_FIELDS)
+    assert record["take"] == "left_arm_up" and record["policy"] == "none"
+    assert record["fell"] is False, record["fall_reason"]
+    assert record["duration_s"] == pytest.approx(5.35, abs=0.03)
+    # The feet stay where they stand: no sliding (xy) and no lifting in an arm take.
+    soles = np.array(soles)
+    slide_mm = 1000 * np.linalg.norm(soles[:, :, :2] - soles[0, :, :2], axis=2).max()
+    assert slide_mm < 5.0
+    assert 1000 * np.abs(soles[:, :, 2]).max() < 5.0
+    # The human raises the left arm above the head: the robot's left hand goes up with it,
+    # by far more than the right one.
+    hands = np.array(hands)
+    rise_left = hands[:, 0, 2].max() - hands[0, 0, 2]
+    rise_right = hands[:, 1, 2].max() - hands[0, 1, 2]
+    assert rise_left > 0.10
+    assert rise_left > 3 * rise_right
+    assert record["hand_error_mm"] is not None and record["hand_error_mm"] < 100.0
+    # Never a command outside the joint limits (DESIGN.md: must be 0).
+    assert record["limit_violations"] == 0
+
+
+def test_same_seed_same_episode_different_seed_different_start(real_takes, nao):
+    take = take_named(real_takes, "test_mocap")
+    timing = ("step_ms_median", "step_ms_p99")
+    a, b, c = (run_episode(take, 1.5, seed=s, nao=nao) for s in (3, 3, 4))
+    assert {k: v for k, v in a.items() if k not in timing} == {
+        k: v for k, v in b.items() if k not in timing
+    }
+    assert a["com_error_mm"] != c["com_error_mm"]
+
+
+def cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "nao_imitation_env.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=PROJECT_ROOT,
+        timeout=600,
+        env=env,
+    )
+
+
+def test_run_command_prints_the_episode_record():
+    result = cli("run", "--json", str(PROJECT_ROOT / "mocap/demo/weight_shift_left.mvnx"))
+    record = json.loads(result.stdout)
+    check_episode(record)
+    assert record["take"] == "weight_shift_left" and record["speed"] == 1.0
+    assert result.returncode == (1 if record["fell"] or record["limit_violations"] else 0)
+
+
+def test_run_command_errors_are_one_line():
+    result = cli("run", "no/such/take.mvnx")
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines() == [
+        "nao-imitate run: error: no/such/take.mvnx: no such take file or folder"
+    ]
+    result = cli("run", "--speed", "5")
+    assert result.returncode == 1 and "--speed 5.0: must be between 0.5 and 3" in result.stderr
+    headless = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    result = cli("run", "--viewer", env=headless)
+    assert result.returncode == 1
+    assert "--viewer needs a display" in result.stderr and "--video" in result.stderr
+
+
+def test_evaluate_writes_report_and_plots(real_takes, tmp_path):
+    take = take_named(real_takes, "test_mocap")
+    result = cli(
+        "evaluate", str(take), "--speeds", "1.0,2.0", "--seeds", "2", "--jobs", "2",
+        "--out", str(tmp_path),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    report = load_report(tmp_path / "report.json")
+    assert len(report["episodes"]) == 4
+    assert {(e["speed"], e["seed"]) for e in report["episodes"]} == {
+        (1.0, 0), (1.0, 1), (2.0, 0), (2.0, 1)
+    }  # fmt: skip
+    assert [g["speed"] for g in report["summary"]["by_speed"]] == [1.0, 2.0]
+    assert (tmp_path / "report.md").read_text().startswith("# nao-imitation evaluation")
+    assert (tmp_path / "summary.png").stat().st_size > 10_000
+    assert len(list((tmp_path / "episodes").glob("test_mocap_*x_seed*.png"))) == 4
+    assert "4 episodes" in result.stdout
+    bad = cli("evaluate", str(take), "--speeds", "1,9", "--out", str(tmp_path))
+    assert bad.returncode == 1 and "--speeds" in bad.stderr
