@@ -14,7 +14,7 @@ from nao_imitation_env.human import synth
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.retarget import HumanCalibration, RetargetConfig, Retargeter, retarget_take
-from nao_imitation_env.retarget.retargeter import STAND_TORSO_HEIGHT_M
+from nao_imitation_env.retarget.retargeter import STAND_COM_FORWARD_M, STAND_TORSO_HEIGHT_M
 from nao_imitation_env.robot.constants import JOINT_NAMES, Q_MAX_RAD, Q_MIN_RAD
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}
@@ -93,7 +93,7 @@ def test_test_mocap_upper_body_take_keeps_the_robot_standing(real_takes):
     take, targets = _by_name(real_takes, "test_mocap.mvnx")
     assert take.metadata.configuration == "UpperBody"
     assert np.allclose(_stack(targets, "base_height_m"), STAND_TORSO_HEIGHT_M)
-    assert np.allclose(_stack(targets, "com_ref_support_m"), 0.0)
+    assert np.allclose(_stack(targets, "com_ref_support_m"), [STAND_COM_FORWARD_M, 0.0])
     assert np.allclose(_stack(targets, "base_rpy_rad"), 0.0)
     assert np.ptp(_stack(targets, "hands_support_m")[:, 0], axis=0).max() > 0.03
     # Its legs are not tracked: the hand targets hang from NAO's own hips, not from the

@@ -79,6 +79,9 @@ STAND_TORSO_HEIGHT_M = (
     + nao.THIGH_LENGTH_M * math.cos(STAND_HIP_PITCH_RAD)
     + nao.HIP_OFFSET_Z_M
 )
+#: Forward offset of NAO's CoM from its ankles in ``stand``, m (pinocchio on models/nao_v5.xml;
+#: tests/test_retarget_com_rest.py checks it). The CoM reference starts there.
+STAND_COM_FORWARD_M = 0.0139
 
 
 @dataclass(frozen=True)
@@ -97,6 +100,11 @@ class RetargetConfig:
         landing_speed_m_s: descent speed of the swing foot once the human is back on both feet.
         touchdown_height_m: swing-foot height at which the robot is back in double support.
         lift_off_margin_m: the CoM reference must be this far inside the stance sole to lift.
+        com_forward_rest_m: where the robot's CoM reference sits, forward of the ankles, while
+            the human stands as at calibration. Eq. 3.12/3.13 map the human's forward CoM offset
+            absolutely; people stand with the CoM further forward than a NAO in ``stand`` does
+            (and over different foot proportions), so the forward displacement is taken
+            relative to the first frame's and added to this.
         wrist_yaw_npose_rad: NAO's WristYaw for the human's N-pose palm.
         support: thresholds of the human support-phase detector.
         segments: NAO segment lengths used by the scaling.
@@ -120,6 +128,7 @@ class RetargetConfig:
     landing_speed_m_s: float = 0.1
     touchdown_height_m: float = 0.002
     lift_off_margin_m: float = 0.02
+    com_forward_rest_m: float = STAND_COM_FORWARD_M
     wrist_yaw_npose_rad: float = 0.0
     support: SupportPhaseConfig = field(default_factory=SupportPhaseConfig)
     segments: RobotSegments = NAO_SEGMENTS
@@ -281,6 +290,7 @@ class Retargeter:
         self.rejected_frames = 0
         self._last: Targets | None = None
         self._last_q_unclipped: np.ndarray | None = None
+        self._com_forward_shift_m: float | None = None
         self.gate = LiftOffGate(margin_m=self.config.lift_off_margin_m)
         if calibration is not None:
             self._set_calibration(calibration)
@@ -315,6 +325,7 @@ class Retargeter:
             SupportPolygon.from_foot("right", np.array([0.0, -a, 0.0]), frame="support"),
         )
         self.gate.reset()
+        self._com_forward_shift_m = None
 
     @property
     def last_targets(self) -> Targets | None:
@@ -365,6 +376,9 @@ class Retargeter:
             com_ds, kp_ds.ankle[0], kp_ds.ankle[1], soles_ds[0], soles_ds[1],
             human_extent=self.human_extent, robot_extent=NAO_FOOT_EXTENT,
         )  # fmt: skip
+        if self._com_forward_shift_m is None:
+            self._com_forward_shift_m = cfg.com_forward_rest_m - float(com_ds_ret.forward_robot_m)
+        com_shift = np.array([self._com_forward_shift_m, 0.0])
         previous = self._last
         landing_z = None
         if previous is not None and previous.swing_foot_position_support_m is not None:
@@ -373,7 +387,7 @@ class Retargeter:
                 dt = max(0.0, frame.time_s - previous.time_s)
                 landing_z = max(0.0, landing_z - cfg.landing_speed_m_s * dt)
         decision = self.gate.update(
-            human_phase, com_ds_ret.com_robot_m, *self._sole_polygons,
+            human_phase, com_ds_ret.com_robot_m + com_shift, *self._sole_polygons,
             swing_foot_height_m=None if landing_z is None else landing_z,
         )  # fmt: skip
         phase = decision.phase
@@ -421,11 +435,11 @@ class Retargeter:
         previous_q = None if self._last is None else self._last_q_unclipped
         mapping = map_joints(kp, calib, cfg.wrist_yaw_npose_rad, previous_q)
         self._last_q_unclipped = mapping.q_unclipped_rad
-        com_ref = np.asarray(com_ret.com_robot_m, dtype=float)
+        com_ref = np.asarray(com_ret.com_robot_m, dtype=float) + com_shift
         if upper_only:
             base_h = cfg.base_height_start_m
             base_rpy = np.zeros(3)
-            com_ref = np.zeros(2)
+            com_ref = np.array([cfg.com_forward_rest_m, 0.0])
             mapping = stand_legs(mapping)
         return Targets(
             time_s=float(frame.time_s),
