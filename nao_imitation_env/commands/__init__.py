@@ -13,4 +13,5 @@ COMMANDS: dict[str, str] = {
     "listen": "listen",
     "info": "info",
     "synth": "synth",
+    "retarget": "retarget",
 }

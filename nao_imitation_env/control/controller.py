@@ -205,7 +205,6 @@ class Controller:
             velocity_scale=self.config.safety.velocity_scale,
             position_margin_rad=self.config.safety.position_margin_rad,
         )
-        self._reorder_levels()
         self.solver = HierarchicalQP(model, self.stack.levels, self.dt_s)
         # JOINT_NAMES order -> the joint task's order (pinocchio's).
         tracked = one_dof_joint_names(model)
@@ -220,27 +219,6 @@ class Controller:
         self._q: np.ndarray | None = None
 
     # -- set-up ----------------------------------------------------------------------------------
-    def _reorder_levels(self) -> None:
-        import dataclasses
-
-        lv = {l.name: l for l in self.stack.levels}
-        st = self.stack
-        fb = dataclasses.replace(
-            lv["feet_base"], tasks=[st.left_foot_swing, st.right_foot_swing, st.base_height]
-        )
-        from nao_imitation_env.hqp import Level
-
-        bo = Level("base_orientation", tasks=[st.base_orientation], damping=lv["feet_base"].damping)
-        self.stack.levels = [
-            lv["hard"],
-            lv["balance"],
-            fb,
-            lv["hands_head"],
-            bo,
-            lv["joints"],
-            lv["regularisation"],
-        ]
-
     def _fsr_positions_in_sole(self) -> np.ndarray:
         """(2, 4, 2) FSR xy in each sole frame (left, right; FL, FR, RL, RR)."""
         out = np.zeros((2, 4, 2))
@@ -299,6 +277,13 @@ class Controller:
         self._tipping = False
         self._cop_correction = np.zeros(2)
         self.last = None
+
+    @property
+    def q_plan(self) -> np.ndarray:
+        """(31,) the plan's pinocchio configuration (floating base first), a copy."""
+        if self._q is None:
+            raise RuntimeError("Controller.reset(state) must be called first")
+        return self._q.copy()
 
     # -- one tick --------------------------------------------------------------------------------
     def step(

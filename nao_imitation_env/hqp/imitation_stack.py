@@ -6,10 +6,17 @@ Levels, highest first (names in quotes are the level names in diagnostics):
    coupling (NAO's LHipYawPitch = RHipYawPitch), the support feet fixed in 6-D.
 1. "balance": CoM xy inside the (shrunk) support polygon (inequality) and at the balance
    reference (equality).
-2. "feet_base": the swing foot pose (single support); base height and orientation.
+2. "feet_base": the swing foot pose (single support); base height.
 3. "hands_head": hand positions and head orientation.
-4. "joints": joint tracking (legs weighted less).
+4. "joints": base orientation and joint tracking (legs weighted less).
 5. "regularisation": posture and damping.
+
+The base orientation sits with the joints, below the hands, not beside the base height as
+DESIGN.md suggests: in double support the legs keep 3 degrees of freedom once the feet and the
+CoM are fixed, one fewer than height plus orientation. At level 2 the unreachable remainder of
+the orientation pulled the arms in (moving them shifts the CoM, which frees the legs), and the
+hands, one level lower, lost their reach: on the real takes the mean hand error fell from
+about 200 mm to 2 to 30 mm with this order (measured with ``nao-imitate retarget``).
 
 Every task exists in every support phase, so the solver's dimensions never change;
 :meth:`ImitationStack.set_support` switches feet between "fixed" (level 0) and "swing"
@@ -175,11 +182,11 @@ def build_imitation_stack(
         Level("balance", tasks=[com], constraints=[polygon], damping=balance_damping),
         Level(
             "feet_base",
-            tasks=[left_swing, right_swing, base_height, base_orient],
+            tasks=[left_swing, right_swing, base_height],
             damping=feet_base_damping,
         ),
         Level("hands_head", tasks=[l_hand, r_hand, head_orient], damping=limb_damping),
-        Level("joints", tasks=[joints], damping=limb_damping),
+        Level("joints", tasks=[base_orient, joints], damping=limb_damping),
         Level("regularisation", tasks=[posture, damping], damping=balance_damping),
     ]
     return ImitationStack(
