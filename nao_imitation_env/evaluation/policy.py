@@ -28,14 +28,21 @@ class SB3ResidualPolicy:
     """Calls an SB3 model on the environment's observation of a :class:`ClosedLoop`."""
 
     def __init__(self, model: Any, name: str) -> None:
+        from nao_imitation_env.envs.observation import Observer
+
         self.model = model
         self.name = name
+        self._observer = Observer()
+        self._loop = None
 
     def __call__(self, loop) -> np.ndarray:
-        from nao_imitation_env.envs.observation import observe, residual_from_action
+        from nao_imitation_env.envs.observation import residual_bound_m, residual_from_action
 
-        action, _ = self.model.predict(observe(loop), deterministic=True)
-        return residual_from_action(action)
+        if loop is not self._loop:  # a new episode
+            self._loop = loop
+            self._observer.reset()
+        action, _ = self.model.predict(self._observer(loop), deterministic=True)
+        return residual_from_action(action, residual_bound_m(loop))
 
 
 def load_policy(path: str | os.PathLike) -> SB3ResidualPolicy:

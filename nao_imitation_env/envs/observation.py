@@ -1,0 +1,134 @@
+"""The observation and action of ``NaoImitation-v0``, shared by the environment and by
+evaluation of trained policies (so a policy sees exactly what it was trained on).
+
+Observation (float32, OBS_SIZE = 75), from measurements and the controller's plan only (no
+simulator ground truth), positions in the controller's support frame of the current tick
+(x forward, y left, origin midway between the soles in double support, on the stance sole
+otherwise), metres:
+
+==========  ====  =========================================================================
+slice       size  content
+==========  ====  =========================================================================
+0:24        24    measured joint angles ``q``, rad (JOINT_NAMES order)
+24:48       24    joint velocities ``(q_k - q_{k-1}) / T`` from the encoders, rad/s, clipped
+                  to +-2 V_MAX
+48:51       3     gravity direction in the torso frame ``R^T (0, 0, -1)`` (IMU quaternion)
+51:54       3     gyro, rad/s (torso frame)
+54:57       3     planned CoM xy relative to the support polygon centroid; its signed
+                  distance to the polygon edge (positive inside)
+57:61       4     measured CoP (FSRs) likewise, xy and signed distance; then 1 if the feet
+                  carry load, else 0 (and zeros before)
+61:64       3     support phase one-hot: double, left, right
+64:68       4     the balance filter's CoM and ZMP references relative to the centroid
+68:74       6     preview: the human CoM's horizontal displacement 0.1, 0.2 and 0.3 s of take
+                  time ahead, in the human's heading frame, scaled to NAO (hip height ratio)
+74          1     playback speed
+==========  ====  =========================================================================
+
+Action: (2,) in [-1, 1], the residual CoM offset in the support frame, scaled by the balance
+filter's ``residual_bound_m`` (2 cm per axis by default): ``residual_com_m = action * bound``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from nao_imitation_env.balance.phase import SupportPhase
+from nao_imitation_env.balance.planar import inverse, transform_points
+from nao_imitation_env.human.segments import segment_index
+from nao_imitation_env.robot.constants import V_MAX_RAD_S
+
+OBS_SIZE = 75
+#: Every entry is clipped to +-OBS_BOUND (the largest, joint velocities, stay below 50 rad/s).
+OBS_BOUND = 100.0
+#: Take-time offsets of the CoM preview, s.
+PREVIEW_S = (0.1, 0.2, 0.3)
+#: NAO's hip height in ``stand`` (m), for scaling the human CoM preview.
+_NAO_HIP_HEIGHT_M = 0.248
+_PELVIS = segment_index("Pelvis")
+
+
+def residual_bound_m(loop) -> float:
+    """The per-axis bound (m) that an action of 1 maps to."""
+    return float(loop.controller.config.balance.residual_bound_m)
+
+
+def residual_from_action(action: np.ndarray, bound_m: float = 0.02) -> np.ndarray:
+    """(2,) residual CoM offset, support frame, m, from an action in [-1, 1] (clipped)."""
+    a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
+    return a * bound_m
+
+
+class Observer:
+    """Builds observations of one episode (keeps the previous encoder reading)."""
+
+    def __init__(self) -> None:
+        self._q_prev: np.ndarray | None = None
+        self._vmax = 2.0 * V_MAX_RAD_S
+        self._hip_ratio: float | None = None
+
+    def reset(self) -> None:
+        self._q_prev = None
+        self._hip_ratio = None
+
+    def __call__(self, loop) -> np.ndarray:
+        state, info = loop.state, loop.controller.last
+        obs = np.zeros(OBS_SIZE, dtype=np.float64)
+        q = np.asarray(state.q_rad, dtype=float)
+        obs[0:24] = q
+        if self._q_prev is not None:
+            dq = (q - self._q_prev) / loop.sim.control_period_s
+            obs[24:48] = np.clip(dq, -self._vmax, self._vmax)
+        self._q_prev = q.copy()
+        w, x, y, z = np.asarray(state.torso_quat_wxyz, dtype=float)
+        # Third row of R (torso -> world), negated: gravity's direction in the torso frame.
+        obs[48:51] = -np.array([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])
+        obs[51:54] = state.gyro_torso_rad_s
+        if info is not None:
+            to_support = inverse(np.asarray(info.support_pose_world, dtype=float))
+            polygon = info.polygon_world
+            centre = polygon.centroid_m
+
+            def rel(p_world: np.ndarray) -> np.ndarray:
+                return transform_points(to_support, p_world[:2]) - transform_points(
+                    to_support, centre
+                )
+
+            com = np.asarray(info.com_plan_world_m, dtype=float)[:2]
+            obs[54:56] = rel(com)
+            obs[56] = polygon.signed_distance(com)
+            if info.cop_world_m is not None:
+                cop = np.asarray(info.cop_world_m, dtype=float)
+                obs[57:59] = rel(cop)
+                obs[59] = polygon.signed_distance(cop)
+                obs[60] = 1.0
+            obs[61 + int(SupportPhase(info.support_phase))] = 1.0
+            obs[64:66] = rel(np.asarray(info.com_ref_world_m, dtype=float))
+            obs[66:68] = rel(np.asarray(info.zmp_ref_world_m, dtype=float))
+        obs[68:74] = self._preview(loop)
+        obs[74] = loop.speed
+        obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+        return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+    def _preview(self, loop) -> np.ndarray:
+        source, take = loop.source, loop.take
+        out = np.zeros(2 * len(PREVIEW_S))
+        if source is None or take.com is None:
+            return out
+        t_take = source.take_time(loop.sim.time_s)
+        now = take.frame_at(t_take)
+        if self._hip_ratio is None:
+            floor = float(take.positions[0, :, 2].min())
+            hip = float(take.positions[0, _PELVIS, 2]) - floor
+            self._hip_ratio = _NAO_HIP_HEIGHT_M / hip if hip > 0.05 else 0.0
+        w, x, y, z = now.orientations_wxyz[_PELVIS]
+        yaw = math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+        c, s = math.cos(-yaw), math.sin(-yaw)
+        rot = np.array([[c, -s], [s, c]])
+        for k, ahead in enumerate(PREVIEW_S):
+            future = take.frame_at(t_take + ahead)
+            d = (future.com_world_m[:2] - now.com_world_m[:2]) @ rot.T
+            out[2 * k : 2 * k + 2] = self._hip_ratio * d
+        return out

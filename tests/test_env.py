@@ -1,0 +1,136 @@
+"""NaoImitation-v0: the Gymnasium API, determinism, zero action = the analytic controller,
+termination on a fall, truncation at the end of the take, rendering."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import PROJECT_ROOT
+from gymnasium.utils.env_checker import check_env
+
+import nao_imitation_env.envs  # noqa: F401  (registers NaoImitation-v0)
+from nao_imitation_env.envs.observation import OBS_SIZE
+from nao_imitation_env.evaluation.episode import EpisodeConfig, run_episode
+from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.transport.mujoco_sim import Perturbations
+
+SHORT_TAKE = PROJECT_ROOT / "mocap" / "demo" / "weight_shift_left.mvnx"
+ARM_TAKE = PROJECT_ROOT / "mocap" / "demo" / "left_arm_raise.mvnx"
+
+
+def rollout(env, actions, seed, options=None):
+    obs, info = env.reset(seed=seed, options=options)
+    out = [(obs, 0.0, info["take"], info["speed"])]
+    for a in actions:
+        obs, reward, terminated, truncated, info = env.step(a)
+        out.append((obs, reward, info["take"], info["speed"]))
+        if terminated or truncated:
+            break
+    return out
+
+
+def test_passes_gymnasiums_env_checker():
+    env = gym.make("NaoImitation-v0")
+    assert env.spec.id == "NaoImitation-v0"
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.observation_space.shape == (OBS_SIZE,)
+    assert env.action_space.shape == (2,)
+
+
+def test_deterministic_under_a_seed():
+    actions = np.random.default_rng(0).uniform(-1, 1, (40, 2))
+    a = rollout(gym.make("NaoImitation-v0"), actions, seed=3)
+    b = rollout(gym.make("NaoImitation-v0"), actions, seed=3)
+    assert len(a) == len(b)
+    for (obs_a, r_a, take_a, v_a), (obs_b, r_b, take_b, v_b) in zip(a, b, strict=True):
+        np.testing.assert_array_equal(obs_a, obs_b)
+        assert (r_a, take_a, v_a) == (r_b, take_b, v_b)
+    c = rollout(gym.make("NaoImitation-v0"), actions, seed=4)
+    assert (c[0][2], c[0][3]) != (a[0][2], a[0][3]) or not np.array_equal(c[-1][0], a[-1][0])
+
+
+def test_zero_action_is_exactly_the_analytic_controller():
+    env = gym.make("NaoImitation-v0")
+    env.reset(seed=5, options={"take": SHORT_TAKE, "speed": 1.5})
+    steps = 0
+    while True:
+        _, _, terminated, truncated, info = env.step(np.zeros(2))
+        steps += 1
+        if terminated or truncated:
+            break
+    assert truncated and not terminated  # the take ended; the robot stands
+    # One step per control tick over the take at 1.5x.
+    assert steps == pytest.approx(read_mvnx(SHORT_TAKE).duration_s / 1.5 / 0.02, abs=1)
+    analytic = run_episode(SHORT_TAKE, 1.5, info["sim_seed"])
+    timing = ("step_ms_median", "step_ms_p99", "policy")
+    assert {k: v for k, v in info["episode"].items() if k not in timing} == {
+        k: v for k, v in analytic.items() if k not in timing
+    }
+
+
+def test_the_action_shifts_the_com_within_its_bound():
+    def mean_com_x(action):
+        env = gym.make("NaoImitation-v0")
+        env.reset(seed=1, options={"take": ARM_TAKE, "speed": 1.0})
+        xs = []
+        for _ in range(100):
+            env.step(action)
+            xs.append(env.unwrapped.loop.truth.com_world_m[0])
+        return float(np.mean(xs[50:]))
+
+    still, forward, clipped = (mean_com_x(np.array(a)) for a in ([0, 0], [1, 0], [7, 0]))
+    shift_mm = 1000 * (forward - still)
+    assert 5.0 < shift_mm < 25.0  # the bound is 20 mm
+    assert clipped == forward  # actions are clipped to [-1, 1]
+
+
+def test_a_fall_terminates_with_the_fall_in_info():
+    shove = EpisodeConfig(
+        perturbations=Perturbations(push_force_n=70.0, push_interval_s=(0.6, 0.6))
+    )
+    env = gym.make("NaoImitation-v0", episode_config=shove)
+    env.reset(seed=0, options={"take": ARM_TAKE, "speed": 1.0})
+    for _ in range(150):
+        _, reward, terminated, truncated, info = env.step(np.zeros(2))
+        if terminated or truncated:
+            break
+    assert terminated and not truncated
+    assert info["fell"] and info["episode"]["fell"]
+    assert 0.0 < info["fall_time_s"] < 3.0
+    assert info["reward_terms"]["fall"] < 0 and reward < 0
+
+
+def test_renders_rgb_frames():
+    script = textwrap.dedent(
+        f"""
+        import json
+        from nao_imitation_env.evaluation.video import prefer_headless_gl
+        prefer_headless_gl()
+        import gymnasium as gym, numpy as np
+        import nao_imitation_env.envs
+        env = gym.make("NaoImitation-v0", render_mode="rgb_array")
+        env.reset(seed=0, options={{"take": {str(ARM_TAKE)!r}, "speed": 1.0}})
+        for _ in range(5):
+            env.step(np.zeros(2))
+        image = env.render()
+        print(json.dumps({{"shape": list(image.shape), "std": float(image.std())}}))
+        """
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=300
+    )
+    if result.returncode != 0:
+        import os
+
+        reason = (result.stderr.strip().splitlines() or ["no output"])[-1]
+        if os.environ.get("NAO_IMITATION_SKIP_VIDEO") == "1":
+            pytest.skip(f"rendering unavailable (NAO_IMITATION_SKIP_VIDEO=1): {reason}")
+        pytest.fail(f"rgb_array rendering failed (needs MUJOCO_GL=egl or osmesa): {reason}")
+    out = json.loads(result.stdout.strip().splitlines()[-1])
+    assert out["shape"] == [480, 640, 3] and out["std"] > 20.0
