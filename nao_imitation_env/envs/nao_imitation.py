@@ -130,6 +130,11 @@ class NaoImitationEnv(gym.Env):
         self._take_path: Path | None = None
         self._sim_seed = 0
 
+    @property
+    def dt(self) -> float:
+        """Simulated seconds per step: one control period (as MuJoCo environments' ``dt``)."""
+        return 1.0 / self.episode_config.control_rate_hz
+
     # -- Gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
