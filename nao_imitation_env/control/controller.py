@@ -73,6 +73,9 @@ class ControllerConfig:
         cop_feedback_gain: fraction of the measured CoP error (measured - planned ZMP) taken
             off the CoM reference each tick (0 disables).
         cop_feedback_bound_m: bound of that correction per axis.
+        knee_min_rad: the plan keeps the knees bent at least this much: a straight knee is a
+            singularity of the foot constraints (on bending_down the legs chattered between
+            their velocity limits with the knee at 0).
         tipping_tilt_rad: measured torso tilt beyond the plan's at which the robot counts as
             tipping (imitation stops, the safety layer returns to ``stand``).
         min_foot_force_n: a foot carrying less than this has no centre of pressure.
@@ -86,6 +89,7 @@ class ControllerConfig:
     lift_margin_m: float = 0.02
     cop_feedback_gain: float = 0.0
     cop_feedback_bound_m: float = 0.02
+    knee_min_rad: float = 0.15
     tipping_tilt_rad: float = math.radians(25.0)
     min_foot_force_n: float = 2.0
 
@@ -205,6 +209,10 @@ class Controller:
             velocity_scale=self.config.safety.velocity_scale,
             position_margin_rad=self.config.safety.position_margin_rad,
         )
+        limit = self.stack.position_limit
+        for knee in ("LKneePitch", "RKneePitch"):
+            i = limit.joints.index(knee)
+            limit.q_min[i] = max(limit.q_min[i], self.config.knee_min_rad)
         self.solver = HierarchicalQP(model, self.stack.levels, self.dt_s)
         # JOINT_NAMES order -> the joint task's order (pinocchio's).
         tracked = one_dof_joint_names(model)
@@ -445,8 +453,13 @@ class Controller:
         hands_world = targets.hands_support_m @ rz.T + origin
         stack.left_hand.set_target_position(hands_world[0])
         stack.right_hand.set_target_position(hands_world[1])
-        stack.base_height.set_target_position(np.array([0.0, 0.0, targets.base_height_m]))
-        stack.base_orientation.set_target_rotation(rz @ targets.base_rotation_support)
+        # The target is the torso origin's height when upright; the legs only set the hip
+        # centre's, HIP_OFFSET_Z_M below it, so a pitched or rolled torso lowers the origin.
+        base_rotation = rz @ targets.base_rotation_support
+        tilt_cos = float(base_rotation[2, 2])
+        base_z = targets.base_height_m - nao.HIP_OFFSET_Z_M * (1.0 - tilt_cos)
+        stack.base_height.set_target_position(np.array([0.0, 0.0, base_z]))
+        stack.base_orientation.set_target_rotation(base_rotation)
         stack.head_orientation.set_target_rotation(rz @ targets.head_rotation_support)
         stack.joints.set_target(targets.q_human_rad[self._to_tracked])
         if (
