@@ -73,7 +73,12 @@ class JointPositionLimit(BoxConstraint):
 
     def bounds(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray]:
         q = state.q[self.idx_q]
-        return (self.q_min - q) / dt, (self.q_max - q) / dt
+        inv_dt = 1.0 / dt
+        lo = self.q_min - q
+        lo *= inv_dt
+        hi = self.q_max - q
+        hi *= inv_dt
+        return lo, hi
 
 
 class JointVelocityLimit(BoxConstraint):
@@ -110,7 +115,10 @@ class JointVelocityLimit(BoxConstraint):
         if not np.all((limits > 0) & (limits < _UNBOUNDED)):
             raise HqpError(f"{name}: velocity limits must be finite and > 0, got {limits}")
         self.v_max = scale * limits
+        self._v_min = -self.v_max
+        for a in (self.v_max, self._v_min):
+            a.setflags(write=False)
         super().__init__(idx_v, model.nv, slack_weight, name)
 
     def bounds(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        return -self.v_max, self.v_max
+        return self._v_min, self.v_max

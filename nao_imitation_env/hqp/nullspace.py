@@ -5,14 +5,16 @@ For ``A`` (m, n), a column-pivoted QR of its transpose, ``A^T P = Q R``, reveals
 
 * ``Q1 = Q[:, :r]`` spans the row space of ``A`` and ``N = Q[:, r:]`` its null space
   (``A N ~ 0``, ``N^T N = I``);
-* with ``z = Q1 y``, ``P^T A z = R1^T y`` (``R1 = R[:r]``). If ``A`` has full row rank
-  (r = m) and ``eps`` is negligible, the rows are met exactly: ``R1^T y = P^T b``
-  (triangular). Otherwise
-  ``min_z ||A z - b||^2 + eps ||z||^2`` has the minimum-norm solution
-  ``y = (R1 R1^T + eps I)^{-1} R1 P^T b``.
+* with ``z = Q1 y``, ``P^T A z = R1^T y`` (``R1 = R[:r]``): if ``A`` has full row rank
+  (r = m) and ``eps`` is negligible, the rows are met exactly by the triangular solve
+  ``R1^T y = P^T b``;
+* otherwise ``min_z ||A z - b||^2 + eps ||z||^2`` is solved by Cholesky of a well-posed Gram
+  matrix: ``(A^T A + eps I) z = A^T b`` if r = n, else ``y = (R1 R1^T + eps I)^{-1} R1 P^T b``
+  (r x r, positive definite: directions below the rank threshold are left out).
 
-LAPACK is called directly (``geqp3``, ``orgqr``, ``potrf``/``potrs``): for the 10 to 40
-sized matrices of a control step this is several times faster than an SVD through numpy.
+LAPACK is called directly (``geqp3``, ``orgqr``, ``trtrs`` or ``potrf``/``potrs``): for the
+10 to 40 sized matrices of a control step this is several times faster than an SVD through
+numpy (measured: 17 against 50 us for 13 x 30 on the 2-core development machine).
 """
 
 from __future__ import annotations
@@ -33,19 +35,19 @@ def lstsq_nullspace(
         rtol: relative rank threshold on the pivoted-QR diagonal.
 
     Returns:
-        z: (n,) minimum-norm solution within the numerical row space (exact if rank = m,
-            damped otherwise).
+        z: (n,) the minimiser: exact (``A z = b``) when ``A`` has full row rank and ``eps`` is
+            negligible; from ``(A^T A + eps I) z = A^T b`` when it has full column rank; else
+            the damped minimiser on the numerical row space.
         N: (n, n - rank) orthonormal basis of the numerical null space of ``A``.
         rank: numerical rank of ``A``.
     """
     m, n = a_mat.shape
-    qr, jpvt, tau, _, info = lapack.dgeqp3(np.asfortranarray(a_mat.T))
+    qr, jpvt, tau, _, info = lapack.dgeqp3(a_mat.T)
     if info != 0:
         raise np.linalg.LinAlgError(f"dgeqp3 failed with info={info}")
-    k = min(m, n)
-    diag = np.abs(qr.diagonal()[:k])
+    diag = np.abs(qr.diagonal()[: min(m, n)])
     rank = int(np.count_nonzero(diag > rtol * diag[0])) if diag[0] > 0 else 0
-    # Form the full n x n orthogonal factor from the k Householder reflectors.
+    # Form the full n x n orthogonal factor from the Householder reflectors.
     if m >= n:
         reflectors = qr[:, :n]
     else:
@@ -56,31 +58,38 @@ def lstsq_nullspace(
         raise np.linalg.LinAlgError(f"dorgqr failed with info={info}")
     if rank == 0:
         return np.zeros(n), q_full, 0
-    b_perm = b[jpvt - 1]
     if rank == m and eps <= _EXACT * diag[0] ** 2:
         # Full row rank, negligible damping: R1^T y = P^T b is square lower triangular and met
         # exactly (dtrtrs reads only the upper triangle of the packed QR: no copy needed).
-        y, info = (
-            lapack.dtrtrs(qr, b_perm, lower=0, trans=1)
-            if m == n
-            else lapack.dtrtrs(qr[:m, :m], b_perm, lower=0, trans=1)
-        )
+        y, info = lapack.dtrtrs(qr[:m, :m], b[jpvt - 1], lower=0, trans=1)
+        z = q_full[:, :m] @ y
+    elif rank == n:
+        # Full column rank: the normal equations (A^T A + eps I) z = A^T b are well posed.
+        gram = a_mat.T @ a_mat
+        gram.flat[:: n + 1] += eps
+        chol, info = lapack.dpotrf(gram)
+        if info == 0:
+            z, info = lapack.dpotrs(chol, a_mat.T @ b)
     else:
+        # Rank deficient both ways: on the row space, z = Q1 y with
+        # (R1 R1^T + eps I) y = R1 P^T b, R1 the first r rows of R (full row rank: well posed).
         r1 = qr[:rank].copy()
         r1[_tril_indices(rank)] = 0.0  # below the diagonal the packed QR holds reflectors
         gram = r1 @ r1.T
         gram.flat[:: rank + 1] += eps
         chol, info = lapack.dpotrf(gram)
         if info == 0:
-            y, info = lapack.dpotrs(chol, r1 @ b_perm)
+            y, info = lapack.dpotrs(chol, r1 @ b[jpvt - 1])
+            z = q_full[:, :rank] @ y
     if info != 0:
         raise np.linalg.LinAlgError(f"least-squares solve failed with info={info}")
-    return q_full[:, :rank] @ y, q_full[:, rank:], rank
+    return z, q_full[:, rank:], rank
 
 
 #: Below this damping (relative to the largest squared pivot) a full-rank system is solved
 #: exactly; the damping would change the solution by less than about this fraction.
 _EXACT = 1e-10
+
 
 _TRIL: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -16,8 +17,7 @@ SOLVED, RELAXED, FAILED, INVALID, SKIPPED = "solved", "relaxed", "failed", "inva
 DEGRADED_STATUSES = frozenset({RELAXED, FAILED, INVALID})
 
 
-@dataclass(frozen=True)
-class LevelDiagnostics:
+class LevelDiagnostics(NamedTuple):
     """How one level went.
 
     Attributes:

@@ -138,9 +138,7 @@ class HierarchicalQP:
             else np.zeros(0, dtype=int)
         )
         self._box_pos = [np.searchsorted(self._box_idx, b.indices) for b in self._boxes]
-        self._first_box_covers_all = bool(
-            self._boxes and np.array_equal(self._boxes[0].indices, self._box_idx)
-        )
+        self._box_whole = [np.array_equal(b.indices, self._box_idx) for b in self._boxes]
         self.box_lower = np.full(len(self._box_idx), -np.inf)
         self.box_upper = np.full(len(self._box_idx), np.inf)
 
@@ -196,7 +194,8 @@ class HierarchicalQP:
         if fallback:
             v = self._v_start.copy()
         # Close the last 1e-7-sized gaps of tolerances: the bounds hold exactly.
-        v[self._box_idx] = np.clip(v[self._box_idx], self.box_lower, self.box_upper)
+        vb = np.maximum(v[self._box_idx], self.box_lower)
+        v[self._box_idx] = np.minimum(vb, self.box_upper, out=vb)
         q_next = pin.integrate(self.model, self.state.q, v * self.dt)
         degraded = fallback or any(d.status in DEGRADED_STATUSES for d in diagnostics)
         result = SolveResult(
@@ -213,14 +212,13 @@ class HierarchicalQP:
     def _update_bounds(self) -> None:
         """Intersect the hard boxes; where they cross, keep the bound nearer to zero velocity."""
         lower, upper = self.box_lower, self.box_upper
-        for i, (box, pos) in enumerate(zip(self._boxes, self._box_pos, strict=True)):
+        lower.fill(-np.inf)
+        upper.fill(np.inf)
+        for box, pos, whole in zip(self._boxes, self._box_pos, self._box_whole, strict=True):
             lo, hi = box.bounds(self.state, self.dt)
-            if i == 0 and self._first_box_covers_all:
-                lower[:], upper[:] = lo, hi
-            elif i == 0:
-                lower.fill(-np.inf)
-                upper.fill(np.inf)
-                lower[pos], upper[pos] = lo, hi
+            if whole:  # the box covers every bounded entry in order: no fancy indexing
+                np.maximum(lower, lo, out=lower)
+                np.minimum(upper, hi, out=upper)
             else:
                 lower[pos] = np.maximum(lower[pos], lo)
                 upper[pos] = np.minimum(upper[pos], hi)
@@ -230,7 +228,8 @@ class HierarchicalQP:
             lower[crossed] = upper[crossed] = nearer[crossed]
             bad = np.isnan(lower) | np.isnan(upper)
             lower[bad] = upper[bad] = 0.0  # a NaN bound cannot be honoured: hold that joint
-        self._v_start[self._box_idx] = np.clip(0.0, lower, upper)
+        # Zero velocity projected into the bounds (np.clip is slow on small arrays).
+        self._v_start[self._box_idx] = np.minimum(np.maximum(lower, 0.0), upper)
         # Full-length copies with the tolerance applied, for fast feasibility checks.
         self._lo_tol[self._box_idx] = lower - self._ftol
         self._hi_tol[self._box_idx] = upper + self._ftol
@@ -255,6 +254,10 @@ class HierarchicalQP:
         t0 = time.perf_counter()
         name = self.levels[k].name
         n_z = basis.shape[1]
+        if not n_z and not stack.n_ineq:
+            # No freedom left and nothing to check: the level cannot change v; not evaluated.
+            elapsed = time.perf_counter() - t0
+            return LevelDiagnostics(name, SKIPPED, "none", nan, 0.0, elapsed, 0, 0), v, basis
         if not stack.evaluate(self.state, self.dt):
             elapsed = time.perf_counter() - t0
             return LevelDiagnostics(name, INVALID, "none", nan, nan, elapsed, 0, n_z), v, basis
@@ -262,20 +265,20 @@ class HierarchicalQP:
         weighted_jac = stack.weight[:, None] * stack.jac
         target = stack.weight * stack.rhs
         target -= weighted_jac @ v  # the level wants A z = target, A = W J Z
-        if stack.n_ineq:
-            active = np.isfinite(stack.lower) | np.isfinite(stack.upper)
-            con, lower, upper = stack.con[active], stack.lower[active], stack.upper[active]
-            slack_w = stack.slack_weight[active]
+        if stack.n_ineq:  # rows with no bound at all (padding) are harmless in the checks
+            con, lower, upper = stack.con, stack.lower, stack.upper
+            slack_w = stack.slack_weight
         else:
             con = lower = upper = slack_w = None
         method, iterations, failed = "none", 0, False
-        a_mat = weighted_jac @ basis
+        identity = basis is self._identity  # level 0: skip the products with the identity
+        a_mat = weighted_jac if identity else weighted_jac @ basis
         z = None
         null = None
         if n_z:
             if stack.n_eq:
                 z, null, _ = lstsq_nullspace(a_mat, target, self._eps[k], self._rtol)
-                v_try = v + basis @ z
+                v_try = v + (z if identity else basis @ z)
             else:
                 z, v_try = np.zeros(n_z), v
             method = "closed_form"
@@ -296,21 +299,26 @@ class HierarchicalQP:
                     z = x[:n_z]
                     v_try = v + basis @ z
             v = v_try
-            if null is not None:
-                basis = basis @ null  # freeze J v of this level for all lower levels
+            if null is not None:  # freeze J v of this level for all lower levels
+                basis = null if identity else basis @ null
             residual = _norm(a_mat @ z - target)
         else:
             residual = _norm(target)
 
         slack = 0.0
         if con is not None:
-            cv = con @ v
-            slack = _violation_norm(cv, lower, upper)
-            # Pass this level's inequalities down, relaxed by exactly the slack it needed.
+            # Pass this level's inequalities down, relaxed by exactly the slack it needed (none
+            # in closed form: they held there within the tolerance the checks allow).
             n, p = self._n_inh, con.shape[0]
             self._inh_con[n : n + p] = con
-            np.minimum(lower, cv, out=self._inh_lower[n : n + p])
-            np.maximum(upper, cv, out=self._inh_upper[n : n + p])
+            if method == "closed_form":
+                self._inh_lower[n : n + p] = lower
+                self._inh_upper[n : n + p] = upper
+            else:
+                cv = con @ v
+                slack = _violation_norm(cv, lower, upper)
+                np.minimum(lower, cv, out=self._inh_lower[n : n + p])
+                np.maximum(upper, cv, out=self._inh_upper[n : n + p])
             self._n_inh = n + p
         relaxed = slack > self._slack_tol or (k == 0 and residual > self._hard_tol)
         status = FAILED if failed else RELAXED if relaxed else SOLVED if n_z else SKIPPED
@@ -334,6 +342,11 @@ class HierarchicalQP:
     ) -> tuple[np.ndarray | None, int]:
         """The level's QP over ``x = [z; s]`` (see the module docstring) and piqp's iteration
         count; None if neither piqp set-up gave a usable answer."""
+        if con is not None:  # padding rows (no bound at all) get no slack variable
+            bounded = np.isfinite(lower) | np.isfinite(upper)
+            if not bounded.all():
+                con, lower, upper = con[bounded], lower[bounded], upper[bounded]
+                slack_w = slack_w[bounded]
         n_z, n_s = basis.shape[1], (0 if con is None else con.shape[0])
         n_x = n_z + n_s
         p_mat = np.zeros((n_x, n_x), order="F")
@@ -369,6 +382,7 @@ class HierarchicalQP:
         np.maximum(h_u[fixed], 0.0, out=h_u[fixed])
         keep = np.ones(nb + n + n_s, dtype=bool)
         keep[fixed] = np.abs(g_mat[fixed, :n_z]).max(axis=1, initial=0.0) > _ZERO_ROW
+        keep &= np.isfinite(h_l) | np.isfinite(h_u)
         if not keep.all():
             g_mat, h_l, h_u = np.asfortranarray(g_mat[keep]), h_l[keep], h_u[keep]
         # z = 0 with the slacks at the current violation is feasible: a usable answer must be

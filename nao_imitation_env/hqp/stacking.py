@@ -5,11 +5,13 @@ After :meth:`StackedLevel.evaluate`:
 * ``jac`` (m, nv), ``rhs`` (m,), ``weight`` (m,): the equality rows ``W (J v - e)``;
 * ``con`` (p, nv), ``lower`` (p,), ``upper`` (p,), ``slack_weight`` (p,): the inequality rows.
 
-No arrays are allocated per tick beyond what the tasks themselves return.
+No arrays are allocated per tick beyond what the tasks themselves return. Tasks whose weights
+are all zero are not evaluated (their rows are zero).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -44,27 +46,31 @@ class StackedLevel:
         self._con_rows = _row_slices([c.n_rows for c in self.constraints])
         m = sum(t.n_rows for t in self.tasks)
         p = sum(c.n_rows for c in self.constraints)
-        self.jac = np.zeros((m, nv))
-        self.rhs = np.zeros(m)
+        # jac, rhs and con are views of one buffer: one sum checks them all for NaN and inf.
+        self._values = np.zeros(m * nv + m + p * nv)
+        self.jac = self._values[: m * nv].reshape(m, nv)
+        self.rhs = self._values[m * nv : m * nv + m]
+        self.con = self._values[m * nv + m :].reshape(p, nv)
         self.weight = np.zeros(m)
-        self.con = np.zeros((p, nv))
         self.lower = np.zeros(p)
         self.upper = np.zeros(p)
         self.slack_weight = np.zeros(p)
         for con, rows in zip(self.constraints, self._con_rows, strict=True):
             self.slack_weight[rows] = con.slack_weight
-
-    @property
-    def n_eq(self) -> int:
-        return self.rhs.shape[0]
-
-    @property
-    def n_ineq(self) -> int:
-        return self.lower.shape[0]
+        self._zeroed = [False] * len(self.tasks)
+        self.n_eq, self.n_ineq = m, p
 
     def evaluate(self, state: KinematicState, dt: float) -> bool:
         """Fill the buffers at ``state``; False if any entry is NaN (or a bound pair crosses)."""
-        for task, rows in zip(self.tasks, self._task_rows, strict=True):
+        for i, (task, rows) in enumerate(zip(self.tasks, self._task_rows, strict=True)):
+            if not task.active:  # zero weight (e.g. the swing-foot task in double support)
+                if not self._zeroed[i]:
+                    self.jac[rows] = 0.0
+                    self.rhs[rows] = 0.0
+                    self.weight[rows] = 0.0
+                    self._zeroed[i] = True
+                continue
+            self._zeroed[i] = False
             jac, rhs = task.compute(state, dt)
             self.jac[rows] = jac
             self.rhs[rows] = rhs
@@ -77,10 +83,9 @@ class StackedLevel:
         # A NaN or inf anywhere in the matrices makes their sum non-finite (finite entries of
         # these sizes cannot overflow). Bounds may be infinite; ``lower <= upper`` is False for
         # a NaN and for crossed bounds.
-        return bool(
-            np.isfinite(self.jac.sum() + self.rhs.sum() + self.con.sum())
-            and (self.lower <= self.upper).all()
-        )
+        if not math.isfinite(self._values.sum()):
+            return False
+        return not self.n_ineq or bool((self.lower <= self.upper).all())
 
 
 def _row_slices(counts: Sequence[int]) -> list[slice]:

@@ -77,6 +77,12 @@ class Task(abc.ABC):
     @weight.setter
     def weight(self, value: float | np.ndarray) -> None:
         self._weight = as_row_weights(value, self.n_rows, self.name)
+        self._active = bool(self._weight.any())
+
+    @property
+    def active(self) -> bool:
+        """False when every row weight is zero: the task then neither acts nor constrains."""
+        return self._active
 
     @abc.abstractmethod
     def error(self, state: KinematicState) -> np.ndarray:
