@@ -5,7 +5,9 @@ Tasks (equalities, ``min ||W (J v - e)||^2``): :class:`FrameTask`, :class:`ComTa
 :class:`FixedFrameConstraint`. Constraints (inequalities, ``lb <= C v <= ub``):
 :class:`ComPolygonConstraint`, :class:`JointPositionLimit`, :class:`JointVelocityLimit`.
 Group them in :class:`Level` objects, highest priority first, and solve each control tick with
-:class:`HierarchicalQP`; :func:`build_imitation_stack` assembles the levels of DESIGN.md.
+:class:`HierarchicalQP`; :func:`build_imitation_stack` assembles the levels of DESIGN.md and
+:mod:`nao_imitation_env.hqp.scenario` shows a controller feeding it. :class:`WeightedQP` is the
+single weighted QP over the same levels (the baseline of ``benchmarks/bench_hqp.py``).
 
 Example::
 
@@ -35,6 +37,7 @@ from nao_imitation_env.hqp.result import LevelDiagnostics, SolveResult
 from nao_imitation_env.hqp.solver import HierarchicalQP
 from nao_imitation_env.hqp.state import KinematicState
 from nao_imitation_env.hqp.task import BoxConstraint, Constraint, Task
+from nao_imitation_env.hqp.weighted import WeightedQP
 
 __all__ = [
     "BoxConstraint",
@@ -60,6 +63,7 @@ __all__ = [
     "Task",
     "UnknownFrameError",
     "UnknownJointError",
+    "WeightedQP",
     "build_imitation_stack",
     "halfspaces_from_vertices",
 ]

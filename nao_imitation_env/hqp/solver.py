@@ -77,8 +77,8 @@ class HierarchicalQP:
             changes by much less than ``lambda`` task units/s is then left mostly alone.
         regularization: Tikhonov weight on ``||z||^2`` for undamped levels (strict
             convexity).
-        rank_rtol: singular values below ``rank_rtol * sigma_max`` count as zero when freezing
-            a level's rows.
+        rank_rtol: pivoted-QR diagonal entries below ``rank_rtol * |R_00|`` count as zero
+            (the level's numerical rank, which decides what it freezes).
         feasibility_tol: tolerance on inequalities when accepting a solution, velocity units.
         hard_tol: residual of the hard level's tasks (task units/s; 1e-5 m/s is 0.2 um per 20 ms
             step) above which the step is degraded.
