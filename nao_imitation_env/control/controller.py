@@ -239,11 +239,13 @@ class Controller:
                 out[k, i] = (sole.actInv(self._data.oMf[fid])).translation[:2]
         return out
 
-    def reset(self, state: RobotState) -> None:
+    def reset(self, state: RobotState, last_command_rad: np.ndarray | None = None) -> None:
         """Start from the measured joint angles, the soles put flat on the floor.
 
         The controller's world is the floor frame midway between the soles; the balance filter
-        starts at the plan's CoM; the retargeter recalibrates on the next human frames.
+        starts at the plan's CoM; the retargeter recalibrates on the next human frames. Give
+        ``last_command_rad`` (24,) when the robot is already holding a command (the velocity
+        limits then apply from it); otherwise the measured angles stand for it.
         """
         q = self.nao.stand_q()
         q_meas = np.asarray(state.q_rad, dtype=float)
@@ -279,7 +281,8 @@ class Controller:
         self.stack.joints.set_target(q[self.nao.pin_q_idx][self._to_tracked])
         self.balance.reset(self.solver.state.com_world_m[:2].copy())
         self.retargeter = Retargeter(config=self.config.retarget)
-        self.safety.reset(q[self.nao.pin_q_idx], state.time_s)
+        previous = q[self.nao.pin_q_idx] if last_command_rad is None else last_command_rad
+        self.safety.reset(previous, state.time_s)
         self._targets: Targets | None = None
         self._last_sample: tuple[int, float] | None = None
         self._tipping = False

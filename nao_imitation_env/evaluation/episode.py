@@ -181,7 +181,7 @@ class ClosedLoop:
             sim.wait_next_tick()
         self.state = sim.read_state()
         self.truth = sim.ground_truth()
-        self.controller.reset(self.state)
+        self.controller.reset(self.state, last_command_rad=settle.last_command_rad)
         self.to_world = _ToWorld(controller_frame_in_world(self.truth))
         self.source = TakeSource(self.take, self.speed, start_s=sim.time_s)
         self.metrics = EpisodeMetrics(
