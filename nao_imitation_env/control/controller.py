@@ -47,6 +47,7 @@ from nao_imitation_env.hqp.joints import one_dof_joint_names
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.retarget import RetargetConfig, Retargeter, Targets
 from nao_imitation_env.robot import constants as nao
+from nao_imitation_env.robot.collision_shapes import nao_self_collision
 from nao_imitation_env.robot.model import NaoModel
 
 _PHASE_NAME = {
@@ -79,6 +80,8 @@ class ControllerConfig:
         tipping_tilt_rad: measured torso tilt beyond the plan's at which the robot counts as
             tipping (imitation stops, the safety layer returns to ``stand``).
         min_foot_force_n: a foot carrying less than this has no centre of pressure.
+        self_collision: keep the arms off the legs, the torso and each other in the plan
+            (:func:`~nao_imitation_env.robot.collision_shapes.nao_self_collision`).
     """
 
     control_rate_hz: float = 50.0
@@ -92,6 +95,7 @@ class ControllerConfig:
     knee_min_rad: float = 0.15
     tipping_tilt_rad: float = math.radians(25.0)
     min_foot_force_n: float = 2.0
+    self_collision: bool = True
 
     @property
     def dt_s(self) -> float:
@@ -208,6 +212,7 @@ class Controller:
             velocity_limits_rad_s=dict(zip(nao.JOINT_NAMES, nao.V_MAX_RAD_S, strict=True)),
             velocity_scale=self.config.safety.velocity_scale,
             position_margin_rad=self.config.safety.position_margin_rad,
+            self_collision=nao_self_collision(nao_model) if self.config.self_collision else None,
         )
         limit = self.stack.position_limit
         for knee in ("LKneePitch", "RKneePitch"):

@@ -5,7 +5,8 @@ Levels, highest first (names in quotes are the level names in diagnostics):
 0. "hard": joint position limits with a margin, joint velocity limits, the optional joint
    coupling (NAO's LHipYawPitch = RHipYawPitch), the support feet fixed in 6-D.
 1. "balance": CoM xy inside the (shrunk) support polygon (inequality) and at the balance
-   reference (equality).
+   reference (equality); the optional self-collision constraint (inequality,
+   :mod:`~nao_imitation_env.hqp.self_collision`): level 0 takes only boxes and equalities.
 2. "feet_base": the swing foot pose (single support); base height.
 3. "hands_head": hand positions and head orientation.
 4. "joints": base orientation and joint tracking (legs weighted less).
@@ -44,6 +45,7 @@ from nao_imitation_env.hqp.joint_task import JointTask
 from nao_imitation_env.hqp.joints import one_dof_joint_names
 from nao_imitation_env.hqp.level import Level
 from nao_imitation_env.hqp.posture_task import PostureTask
+from nao_imitation_env.hqp.task import Constraint
 
 SupportPhase = Literal["double", "left", "right"]
 
@@ -72,6 +74,7 @@ class ImitationStack:
     damping: DampingTask
     support: SupportPhase = "double"
     swing_weight: float = 1.0
+    self_collision: Constraint | None = None
 
     def set_support(self, phase: SupportPhase) -> None:
         """Fix the stance foot (or both) at level 0 and free the swing foot to level 2.
@@ -113,6 +116,7 @@ def build_imitation_stack(
     balance_damping: float = 1e-2,
     feet_base_damping: float = 1e-2,
     limb_damping: float = 5e-2,
+    self_collision: Constraint | None = None,
 ) -> ImitationStack:
     """Assemble the six levels of DESIGN.md on ``model`` (frame and joint names given).
 
@@ -139,6 +143,9 @@ def build_imitation_stack(
             the wrist yaw (about 1 cm/rad on NAO): undamped, small conflicts there ask for the
             wrist's full speed; the CoM moves only about 0.1 m per rad of any joint, so its
             damping must stay small to track well.
+        self_collision: an inequality (e.g. a
+            :class:`~nao_imitation_env.hqp.self_collision.SelfCollisionConstraint`) added to the
+            balance level next to the CoM polygon.
     """
     pos_limit = JointPositionLimit(model, margin_rad=position_margin_rad)
     if velocity_limits_rad_s is None:
@@ -179,7 +186,12 @@ def build_imitation_stack(
 
     levels = [
         Level("hard", tasks=hard_tasks, constraints=[pos_limit, vel_limit]),
-        Level("balance", tasks=[com], constraints=[polygon], damping=balance_damping),
+        Level(
+            "balance",
+            tasks=[com],
+            constraints=[polygon] + ([self_collision] if self_collision is not None else []),
+            damping=balance_damping,
+        ),
         Level(
             "feet_base",
             tasks=[left_swing, right_swing, base_height],
@@ -208,4 +220,5 @@ def build_imitation_stack(
         joints=joints,
         posture=posture,
         damping=damping,
+        self_collision=self_collision,
     )

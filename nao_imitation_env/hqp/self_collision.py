@@ -1,0 +1,223 @@
+"""Self-collision avoidance: points (spheres) on one body kept outside capsules on others.
+
+A *point* ``P`` is a sphere of radius ``r_p`` at ``p = o_F + R_F p_F`` (offset ``p_F`` fixed in
+frame ``F``). A *capsule* ``K`` is the segment ``[a, b]`` (``a = o_G + R_G a_G``, likewise ``b``,
+fixed in frame ``G``) swollen by radius ``r_k``. For each (point, capsule) pair, with
+
+    t* = clip((p - a).(b - a) / |b - a|^2, 0, 1),   c = a + t* (b - a)   (closest point),
+    d  = |p - c| - r_p - r_k - margin                                     (signed distance, m),
+    n  = (p - c) / |p - c|                                                (unit, capsule -> p),
+
+``d`` is the gap left beyond the margin and ``grad_p d = n``. Since ``n`` is normal to the
+segment wherever ``0 < t* < 1`` (and ``d`` is continuous at the caps), the rate of ``d`` is
+
+    d' = n^T (v_p - v_c) = n^T (J_p - J_c) v,
+
+where ``J_p`` is the ``LOCAL_WORLD_ALIGNED`` translational Jacobian of the point ``p`` moving
+with ``F`` and ``J_c`` the one of ``c`` moving with ``G`` (a point ``x`` on frame ``F`` has
+``J_x = J_v - [x - o_F]_x J_w``). The step ``v dt`` must not close the gap faster than a
+fraction ``gain`` of it per tick (a velocity-damper, as in Kanoun et al. 2011):
+
+    n^T (J_p - J_c) v dt >= -gain * d    <=>    C v >= lb,  C = n^T (J_p - J_c),
+                                                             lb = -gain * d / dt,
+
+so a pair already inside its margin (``d < 0``) is pushed out at ``gain * |d|`` per tick.
+Pairs with ``d`` above ``activation_m`` are far apart: their rows get ``lb = -inf`` (always
+hold) so that the row count, and with it the solver's dimensions, never changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from nao_imitation_env.hqp.errors import HqpError
+from nao_imitation_env.hqp.state import KinematicState
+from nao_imitation_env.hqp.task import Constraint, check_gain
+
+
+@dataclass(frozen=True)
+class CollisionPoint:
+    """A sphere fixed in a pinocchio frame.
+
+    Attributes:
+        frame: pinocchio frame name.
+        offset_m: (3,) centre in that frame, m.
+        radius_m: sphere radius, m (0 for a bare point).
+    """
+
+    frame: str
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    radius_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """A capsule fixed in a pinocchio frame: segment ``start_m``-``end_m`` swollen by ``radius_m``.
+
+    Attributes:
+        frame: pinocchio frame name.
+        start_m, end_m: (3,) segment end points in that frame, m.
+        radius_m: capsule radius, m.
+    """
+
+    frame: str
+    start_m: tuple[float, float, float]
+    end_m: tuple[float, float, float]
+    radius_m: float
+
+
+class SelfCollisionConstraint(Constraint):
+    """Keep every (point, capsule) pair of ``pairs`` at least ``margin_m`` apart.
+
+    Args:
+        model: pinocchio model holding the frames.
+        points: spheres to keep out.
+        capsules: capsules to keep them out of.
+        pairs: ``(i_point, j_capsule)`` index pairs, one constraint row each; default every
+            combination.
+        margin_m: extra gap kept beyond the radii.
+        activation_m: pairs with a gap ``d`` larger than this produce no constraint.
+        gain: fraction of the gap the step may close, in (0, 1].
+        slack_weight: weight of the violation outside the hard level.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        points: Sequence[CollisionPoint],
+        capsules: Sequence[Capsule],
+        pairs: Sequence[tuple[int, int]] | None = None,
+        *,
+        margin_m: float = 0.01,
+        activation_m: float = 0.05,
+        gain: float = 0.5,
+        slack_weight: float = 1e4,
+        name: str = "self_collision",
+    ) -> None:
+        self.points = tuple(points)
+        self.capsules = tuple(capsules)
+        if pairs is None:
+            pairs = [(i, j) for i in range(len(self.points)) for j in range(len(self.capsules))]
+        self.pairs = tuple((int(i), int(j)) for i, j in pairs)
+        if not self.pairs:
+            raise HqpError(f"{name}: no (point, capsule) pairs")
+        for i, j in self.pairs:
+            if not (0 <= i < len(self.points) and 0 <= j < len(self.capsules)):
+                raise HqpError(f"{name}: pair ({i}, {j}) is out of range")
+        if margin_m < 0 or not np.isfinite(margin_m):
+            raise HqpError(f"{name}: margin_m must be finite and >= 0, got {margin_m}")
+        if activation_m < 0 or not np.isfinite(activation_m):
+            raise HqpError(f"{name}: activation_m must be finite and >= 0, got {activation_m}")
+        super().__init__(len(self.pairs), slack_weight, name)
+        self.margin_m = float(margin_m)
+        self.activation_m = float(activation_m)
+        self.gain = check_gain(gain, name)
+        self._point_fid = [self._frame(model, pt.frame) for pt in self.points]
+        self._capsule_fid = [self._frame(model, cap.frame) for cap in self.capsules]
+        self._point_offset = [np.array(pt.offset_m, dtype=float) for pt in self.points]
+        self._seg = [
+            (np.array(c.start_m, dtype=float), np.array(c.end_m, dtype=float))
+            for c in self.capsules
+        ]
+        self._c = np.zeros((self.n_rows, model.nv))
+        self._lb = np.full(self.n_rows, -np.inf)
+        self._ub = np.full(self.n_rows, np.inf)
+        self._d = np.full(self.n_rows, np.inf)
+        self._pi = np.array([i for i, _ in self.pairs])
+        self._cj = np.array([j for _, j in self.pairs])
+        self._radii = (
+            np.array([self.points[i].radius_m + self.capsules[j].radius_m for i, j in self.pairs])
+            + self.margin_m
+        )
+
+    def _frame(self, model: pin.Model, name: str) -> int:
+        for frame_type in (pin.FrameType.OP_FRAME, pin.FrameType.BODY):
+            if model.existFrame(name, frame_type):
+                return model.getFrameId(name, frame_type)
+        raise HqpError(f"{self.name}: no site or body frame {name!r} in model {model.name!r}")
+
+    # -- geometry ---------------------------------------------------------------------------
+    def _geometry(self, state: KinematicState) -> tuple[np.ndarray, ...]:
+        """``(d, n, p, c)`` of every pair, vectorised: gaps (m,), unit normals, points and
+        closest points on the segments, (m, 3) each (world, m)."""
+        pts = np.array(
+            [
+                state.frame_placement(f).act(o)
+                for f, o in zip(self._point_fid, self._point_offset, strict=True)
+            ]
+        )
+        seg = np.array(
+            [
+                [state.frame_placement(f).act(a), state.frame_placement(f).act(b)]
+                for f, (a, b) in zip(self._capsule_fid, self._seg, strict=True)
+            ]
+        )
+        p = pts[self._pi]
+        a, b = seg[self._cj, 0], seg[self._cj, 1]
+        ab = b - a
+        denom = np.einsum("ij,ij->i", ab, ab)
+        t = np.einsum("ij,ij->i", p - a, ab) / np.where(denom > 0, denom, 1.0)
+        c = a + np.clip(t, 0.0, 1.0)[:, None] * ab
+        delta = p - c
+        dist = np.linalg.norm(delta, axis=1)
+        # A point exactly on the axis has no normal; any unit vector is a valid subgradient.
+        on_axis = dist <= 1e-12
+        n = np.where(
+            on_axis[:, None], [0.0, 0.0, 1.0], delta / np.where(on_axis, 1.0, dist)[:, None]
+        )
+        d = dist - self._radii
+        return d, n, p, c
+
+    def distances_m(self, state: KinematicState) -> np.ndarray:
+        """(m,) gap ``d`` of every pair (beyond radii and margin), m; negative = too close."""
+        return self._geometry(state)[0]
+
+    def _rows(
+        self,
+        state: KinematicState,
+        rows: np.ndarray,
+        n: np.ndarray,
+        p: np.ndarray,
+        c: np.ndarray,
+    ) -> np.ndarray:
+        """(k, nv) ``n^T (J_p - J_c)`` of pairs ``rows`` (``n``, ``p``, ``c``: (k, 3))."""
+        fps = [self._point_fid[self._pi[r]] for r in rows]
+        fcs = [self._capsule_fid[self._cj[r]] for r in rows]
+        cache = {f: state.frame_jacobian(f) for f in set(fps) | set(fcs)}
+        origin_p = np.array([state.frame_placement(f).translation for f in fps]).reshape(-1, 3)
+        origin_c = np.array([state.frame_placement(f).translation for f in fcs]).reshape(-1, 3)
+        # x on frame F: v_x = v_F + w_F x (x - o_F), so n.v_x = [n; (x - o_F) x n] . [v_F; w_F]
+        wp = np.hstack([n, np.cross(p - origin_p, n)])
+        wc = np.hstack([n, np.cross(c - origin_c, n)])
+        out = np.empty((len(rows), state.model.nv))
+        for k in range(len(rows)):
+            out[k] = wp[k] @ cache[fps[k]] - wc[k] @ cache[fcs[k]]
+        return out
+
+    def gradient(self, state: KinematicState, row: int) -> np.ndarray:
+        """(nv,) ``d d / d v`` of pair ``row``: ``n^T (J_p - J_c)``."""
+        _, n, p, c = self._geometry(state)
+        r = np.array([row])
+        return self._rows(state, r, n[r], p[r], c[r])[0]
+
+    @property
+    def last_distances_m(self) -> np.ndarray:
+        """(m,) gaps computed by the last :meth:`compute` (inf before the first), a copy."""
+        return self._d.copy()
+
+    def compute(
+        self, state: KinematicState, dt: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        d, n, p, c = self._geometry(state)
+        self._d[:] = d
+        self._c[:] = 0.0
+        self._lb[:] = -np.inf
+        active = np.flatnonzero(d <= self.activation_m)
+        if len(active):
+            self._c[active] = self._rows(state, active, n[active], p[active], c[active])
+            self._lb[active] = -self.gain * d[active] / dt
+        return self._c, self._lb, self._ub
