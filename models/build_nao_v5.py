@@ -119,7 +119,11 @@ JOINT_NOTE = f"""
 Servo dynamics are not published for the real NAO. Joint damping
 {HULKS_DAMPING_NMS_PER_RAD:g} N m s/rad, armature {HULKS_ARMATURE_KGM2:g} kg m^2 and friction loss
 {HULKS_FRICTIONLOSS_NM:g} N m are the values HULKs identified for their NAO V6 MuJoCo model:
-a starting point, not truth.
+a starting point, not truth. Where force limit / velocity limit is smaller than that damping
+(arms, head, wrists), the joint gets that smaller passive damping (a saturated servo then
+reaches the published velocity limit) and the servo's kv carries the rest. The armature is
+HULKs' value for the largest gear reduction (201.3), scaled by the reduction squared elsewhere
+(reflected rotor inertia, J N^2): assumed, not identified.
 """
 GEOM_NOTE = f"""
 Robot geoms touch the floor (contype 1) and each other; adjacent bodies are excluded in
@@ -297,6 +301,34 @@ def joint_actuation(spec: NaoSpec, name: str) -> tuple[float, float, str]:
     return HULKS_KP_NM_PER_RAD, torque, why
 
 
+def joint_damping(spec: NaoSpec, name: str) -> float:
+    """Passive damping of one joint, N m s/rad: the motor's torque-speed line.
+
+    A DC servo delivers its force limit at standstill and nothing at its no-load speed, so the
+    passive damping is at most ``force limit / velocity limit``: then a saturated servo reaches
+    the published velocity limit and no more. HULKs' 1.084 (identified on V6) is kept where it is
+    smaller (legs); elsewhere (arms, head, wrists, which it capped at 2.1 and 0.7 rad/s) the rest
+    of it becomes the servo's own velocity gain ``kv``, which acts inside the force limit, so the
+    small-signal damping is still HULKs' value.
+    """
+    _, torque, _ = joint_actuation(spec, name)
+    vmax = spec.joints[name]["velocity_limit"]
+    return round(min(HULKS_DAMPING_NMS_PER_RAD, torque / vmax), 4)
+
+
+def joint_armature(spec: NaoSpec, name: str) -> float:
+    """Reflected rotor inertia of one joint, kg m^2 (an assumption, see JOINT_NOTE).
+
+    A rotor's inertia reflects through the gear as ``J_rotor * N^2``. HULKs identified one
+    armature for all joints; it is taken here for the largest reduction (201.3, the leg roll
+    joints) and scaled by ``(N / 201.3)^2`` elsewhere, so a wrist (N = 50.61) is not given the
+    inertia of a hip.
+    """
+    ratios = spec.data["actuation"]["gear_reductions"]["values"]
+    largest = max(ratios.values())
+    return round(HULKS_ARMATURE_KGM2 * (ratios[name] / largest) ** 2, 5)
+
+
 def build_xml(data: dict, json_name: str) -> str:
     """The whole MJCF text of the NAO model."""
     spec = NaoSpec(data)
@@ -392,9 +424,14 @@ def _body(x: Xml, spec: NaoSpec, joint_name: str) -> None:
     axis = jd["axis"]
     if not math.isclose(math.hypot(*axis), 1.0, abs_tol=1e-12):
         x.comment("axis as published (norm 1 - 2e-7): MuJoCo and pinocchio both normalise it")
+    damping = joint_damping(spec, joint_name)
+    extra = "" if damping == HULKS_DAMPING_NMS_PER_RAD else f' damping="{fmt(damping)}"'
+    armature = joint_armature(spec, joint_name)
+    if armature != HULKS_ARMATURE_KGM2:
+        extra += f' armature="{fmt(armature)}"'
     x.line(
         f'<joint name="{joint_name}" axis="{vec(axis)}" '
-        f'range="{fmt(jd["lower"])} {fmt(jd["upper"])}"/>'
+        f'range="{fmt(jd["lower"])} {fmt(jd["upper"])}"{extra}/>'
     )
     _inertial(x, spec.links[link])
     _geoms(x, link)
@@ -456,8 +493,9 @@ def _actuators(x: Xml, spec: NaoSpec) -> None:
         jd = spec.joints[name]
         kp, torque, why = joint_actuation(spec, name)
         ctrlrange = f"{fmt(jd['lower'])} {fmt(jd['upper'])}"
+        kv = HULKS_DAMPING_NMS_PER_RAD - joint_damping(spec, name)
         x.line(
-            f'<position name="{name}" joint="{name}" kp="{fmt(kp)}" '
+            f'<position name="{name}" joint="{name}" kp="{fmt(kp)}" kv="{fmt(kv)}" '
             f'ctrlrange="{ctrlrange}" forcerange="{fmt(-torque)} {fmt(torque)}"/>'
         )
         vmax = fmt(jd["velocity_limit"])

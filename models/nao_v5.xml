@@ -20,7 +20,11 @@
       <!-- Servo dynamics are not published for the real NAO. Joint damping -->
       <!-- 1.084 N m s/rad, armature 0.045 kg m^2 and friction loss -->
       <!-- 0.03 N m are the values HULKs identified for their NAO V6 MuJoCo model: -->
-      <!-- a starting point, not truth. -->
+      <!-- a starting point, not truth. Where force limit / velocity limit is smaller than that damping -->
+      <!-- (arms, head, wrists), the joint gets that smaller passive damping (a saturated servo then -->
+      <!-- reaches the published velocity limit) and the servo's kv carries the rest. The armature is -->
+      <!-- HULKs' value for the largest gear reduction (201.3), scaled by the reduction squared elsewhere -->
+      <!-- (reflected rotor inertia, J N^2): assumed, not identified. -->
       <joint type="hinge" damping="1.084" armature="0.045" frictionloss="0.03"/>
       <!-- Robot geoms touch the floor (contype 1) and each other; adjacent bodies are excluded in -->
       <!-- <contact>. Friction 1: not published (0.7 to 1.0 is a usual start for NAO feet). -->
@@ -39,30 +43,30 @@
       <!-- IMU at the accelerometer; a gyro reads the same anywhere on a rigid body. -->
       <site name="imu" pos="-0.008 0.00606 0.027" size="0.004"/>
       <body name="Neck" pos="0 0 0.1265">
-        <joint name="HeadYaw" axis="0 0 1" range="-2.08567 2.08567"/>
+        <joint name="HeadYaw" axis="0 0 1" range="-2.08567 2.08567" damping="0.2744" armature="0.02508"/>
         <inertial pos="-1e-05 0 -0.02742" mass="0.07842" fullinertia="1.60324e-05 1.70394e-05 5.53372e-06 1.57e-09 3.16276e-09 -5.295e-08"/>
         <body name="Head" pos="0 0 0">
-          <joint name="HeadPitch" axis="0 1 0" range="-0.671952 0.514872"/>
+          <joint name="HeadPitch" axis="0 1 0" range="-0.671952 0.514872" damping="0.3636" armature="0.03332"/>
           <inertial pos="-0.00112 0 0.05258" mass="0.60533" fullinertia="0.000957766 0.000816836 0.000984976 8.78814e-06 5.33702e-06 -2.99579e-05"/>
           <geom name="Head_shape" type="sphere" size="0.06" pos="0 0 0.05"/>
         </body>
       </body>
       <body name="LShoulder" pos="0 0.098 0.1">
-        <joint name="LShoulderPitch" axis="0 1 0" range="-2.08567 2.08567"/>
+        <joint name="LShoulderPitch" axis="0 1 0" range="-2.08567 2.08567" damping="0.2744" armature="0.02508"/>
         <inertial pos="-0.00165 -0.02663 0.00014" mass="0.09304" fullinertia="1.83025e-05 1.39005e-05 2.01862e-05 2.06011e-06 1.88776e-09 -3.66592e-07"/>
         <body name="LBicep" pos="0 0 0">
-          <joint name="LShoulderRoll" axis="0 0 1" range="-0.314159 1.32645"/>
+          <joint name="LShoulderRoll" axis="0 0 1" range="-0.314159 1.32645" damping="0.3636" armature="0.03332"/>
           <inertial pos="0.02455 0.00563 0.0033" mass="0.15777" fullinertia="8.7181e-05 0.000274712 0.000241812 -2.53381e-05 -1.4213e-05 4.71439e-07"/>
           <geom name="LBicep_shape" type="capsule" size="0.025" fromto="0.015 0.002 0 0.085 0.012 0"/>
           <body name="LElbow" pos="0.105 0.015 0">
-            <joint name="LElbowYaw" axis="1 0 0" range="-2.08567 2.08567"/>
+            <joint name="LElbowYaw" axis="1 0 0" range="-2.08567 2.08567" damping="0.2744" armature="0.02508"/>
             <inertial pos="-0.02744 0 -0.00014" mass="0.06483" fullinertia="5.59588e-06 2.66179e-05 2.76294e-05 4.21e-09 2.92241e-07 -1.84e-09"/>
             <body name="LForeArm" pos="0 0 0">
-              <joint name="LElbowRoll" axis="0 0 1" range="-1.54462 -0.0349066"/>
+              <joint name="LElbowRoll" axis="0 0 1" range="-1.54462 -0.0349066" damping="0.3636" armature="0.03332"/>
               <inertial pos="0.02556 0.00281 0.00076" mass="0.07761" fullinertia="2.46746e-05 3.83837e-05 3.59708e-05 3.23152e-06 1.58221e-06 1.39194e-07"/>
               <geom name="LForeArm_shape" type="capsule" size="0.02" fromto="0.005 0 0 0.045 0 0"/>
               <body name="l_wrist" pos="0.05595 0 0">
-                <joint name="LWristYaw" axis="1 0 0" range="-1.82387 1.82387"/>
+                <joint name="LWristYaw" axis="1 0 0" range="-1.82387 1.82387" damping="0.031" armature="0.00284"/>
                 <inertial pos="0.03434 -0.00088 0.00308" mass="0.18533" fullinertia="6.86477e-05 0.000135756 0.000133228 1.15465e-07 -2.87254e-06 2.67539e-06"/>
                 <geom name="l_wrist_shape" type="capsule" size="0.02" fromto="0.012 0 -0.004 0.05 0 -0.008"/>
                 <!-- Hand effector (HandOffsetX, 0, -HandOffsetZ) in the wrist frame (Aldebaran). -->
@@ -73,21 +77,21 @@
         </body>
       </body>
       <body name="RShoulder" pos="0 -0.098 0.1">
-        <joint name="RShoulderPitch" axis="0 1 0" range="-2.08567 2.08567"/>
+        <joint name="RShoulderPitch" axis="0 1 0" range="-2.08567 2.08567" damping="0.2744" armature="0.02508"/>
         <inertial pos="-0.00165 0.02663 0.00014" mass="0.09304" fullinertia="1.83025e-05 1.39005e-05 2.01862e-05 -2.06011e-06 1.88776e-09 3.66592e-07"/>
         <body name="RBicep" pos="0 0 0">
-          <joint name="RShoulderRoll" axis="0 0 1" range="-1.32645 0.314159"/>
+          <joint name="RShoulderRoll" axis="0 0 1" range="-1.32645 0.314159" damping="0.3636" armature="0.03332"/>
           <inertial pos="0.02455 -0.00563 0.0033" mass="0.15777" fullinertia="0.000103401 0.00027077 0.000254529 5.48849e-05 -1.32643e-05 9.16707e-06"/>
           <geom name="RBicep_shape" type="capsule" size="0.025" fromto="0.015 -0.002 0 0.085 -0.012 0"/>
           <body name="RElbow" pos="0.105 -0.015 0">
-            <joint name="RElbowYaw" axis="1 0 0" range="-2.08567 2.08567"/>
+            <joint name="RElbowYaw" axis="1 0 0" range="-2.08567 2.08567" damping="0.2744" armature="0.02508"/>
             <inertial pos="-0.02744 0 -0.00014" mass="0.06483" fullinertia="5.59588e-06 2.66179e-05 2.76294e-05 4.21e-09 2.92241e-07 -1.84e-09"/>
             <body name="RForeArm" pos="0 0 0">
-              <joint name="RElbowRoll" axis="0 0 1" range="0.0349066 1.54462"/>
+              <joint name="RElbowRoll" axis="0 0 1" range="0.0349066 1.54462" damping="0.3636" armature="0.03332"/>
               <inertial pos="0.02556 -0.00281 0.00076" mass="0.07761" fullinertia="2.47331e-05 3.84719e-05 3.59319e-05 -3.2418e-06 9.06451e-07 -1.38804e-07"/>
               <geom name="RForeArm_shape" type="capsule" size="0.02" fromto="0.005 0 0 0.045 0 0"/>
               <body name="r_wrist" pos="0.05595 0 0">
-                <joint name="RWristYaw" axis="1 0 0" range="-1.82387 1.82387"/>
+                <joint name="RWristYaw" axis="1 0 0" range="-1.82387 1.82387" damping="0.031" armature="0.00284"/>
                 <inertial pos="0.03434 0.00088 0.00308" mass="0.18533" fullinertia="6.86477e-05 0.000135756 0.000133228 1.13165e-05 -2.87254e-06 3.68003e-06"/>
                 <geom name="r_wrist_shape" type="capsule" size="0.02" fromto="0.012 0 -0.004 0.05 0 -0.008"/>
                 <!-- Hand effector (HandOffsetX, 0, -HandOffsetZ) in the wrist frame (Aldebaran). -->
@@ -105,15 +109,15 @@
           <joint name="LHipRoll" axis="1 0 0" range="-0.379435 0.79046"/>
           <inertial pos="-0.01549 0.00029 -0.00515" mass="0.14053" fullinertia="2.38445e-05 6.08246e-05 5.43691e-05 -6.53605e-07 7.12893e-06 -2.14072e-07"/>
           <body name="LThigh" pos="0 0 0">
-            <joint name="LHipPitch" axis="0 1 0" range="-1.53589 0.48398"/>
+            <joint name="LHipPitch" axis="0 1 0" range="-1.53589 0.48398" armature="0.01901"/>
             <inertial pos="0.00138 0.00221 -0.05373" mass="0.38968" fullinertia="0.000509844 0.000465358 0.000301098 2.11296e-06 5.64129e-05 -7.91029e-06"/>
             <geom name="LThigh_shape" type="capsule" size="0.03" fromto="0 0 -0.02 0 0 -0.08"/>
             <body name="LTibia" pos="0 0 -0.1">
-              <joint name="LKneePitch" axis="0 1 0" range="-0.0923279 2.11255"/>
+              <joint name="LKneePitch" axis="0 1 0" range="-0.0923279 2.11255" armature="0.01901"/>
               <inertial pos="0.00453 0.00225 -0.04936" mass="0.30142" fullinertia="0.000446171 0.000388084 0.000185516 3.70584e-06 -3.09008e-05 6.01953e-06"/>
               <geom name="LTibia_shape" type="capsule" size="0.025" fromto="0 0 -0.015 0 0 -0.085"/>
               <body name="LAnklePitch" pos="0 0 -0.1029">
-                <joint name="LAnklePitch" axis="0 1 0" range="-1.18944 0.922581"/>
+                <joint name="LAnklePitch" axis="0 1 0" range="-1.18944 0.922581" armature="0.01901"/>
                 <inertial pos="0.00045 0.00029 0.00685" mass="0.13416" fullinertia="3.22034e-05 6.7943e-05 5.48269e-05 -8.83212e-09 4.27549e-06 2.84849e-07"/>
                 <body name="l_ankle" pos="0 0 0">
                   <joint name="LAnkleRoll" axis="1 0 0" range="-0.397761 0.768992"/>
@@ -149,15 +153,15 @@
           <joint name="RHipRoll" axis="1 0 0" range="-0.79046 0.379435"/>
           <inertial pos="-0.01549 -0.00029 -0.00515" mass="0.14053" fullinertia="2.38475e-05 6.0824e-05 5.43727e-05 6.12085e-07 7.10235e-06 2.12392e-07"/>
           <body name="RThigh" pos="0 0 0">
-            <joint name="RHipPitch" axis="0 1 0" range="-1.53589 0.48398"/>
+            <joint name="RHipPitch" axis="0 1 0" range="-1.53589 0.48398" armature="0.01901"/>
             <inertial pos="0.00138 -0.00221 -0.05373" mass="0.38968" fullinertia="0.000510607 0.0004665 0.000301333 -2.02799e-06 5.69893e-05 7.09563e-06"/>
             <geom name="RThigh_shape" type="capsule" size="0.03" fromto="0 0 -0.02 0 0 -0.08"/>
             <body name="RTibia" pos="0 0 -0.1">
-              <joint name="RKneePitch" axis="0 1 0" range="-0.0923279 2.11255"/>
+              <joint name="RKneePitch" axis="0 1 0" range="-0.0923279 2.11255" armature="0.01901"/>
               <inertial pos="0.00453 -0.00225 -0.04936" mass="0.30142" fullinertia="0.000446921 0.000387711 0.000183741 -3.96872e-06 -3.94009e-05 -5.00034e-06"/>
               <geom name="RTibia_shape" type="capsule" size="0.025" fromto="0 0 -0.015 0 0 -0.085"/>
               <body name="RAnklePitch" pos="0 0 -0.1029">
-                <joint name="RAnklePitch" axis="0 1 0" range="-1.1863 0.932006"/>
+                <joint name="RAnklePitch" axis="0 1 0" range="-1.1863 0.932006" armature="0.01901"/>
                 <inertial pos="0.00045 -0.00029 0.00685" mass="0.13416" fullinertia="3.22017e-05 6.79885e-05 5.48747e-05 4.68321e-08 4.28821e-06 -2.71089e-07"/>
                 <body name="r_ankle" pos="0 0 0">
                   <joint name="RAnkleRoll" axis="1 0 0" range="-0.768992 0.397761"/>
@@ -213,51 +217,51 @@
     <!-- MuJoCo does not enforce velocity limits (JSON velocity_limit): the controller does; they are in -->
     <!-- nao_imitation_env/robot/constants.py (V_MAX_RAD_S) and noted per actuator below. -->
     <!-- RHipYawPitch has no actuator: the equality constraint makes it follow LHipYawPitch. -->
-    <position name="HeadYaw" joint="HeadYaw" kp="21.1" ctrlrange="-2.08567 2.08567" forcerange="-2.269 2.269"/>
+    <position name="HeadYaw" joint="HeadYaw" kp="21.1" kv="0.8096" ctrlrange="-2.08567 2.08567" forcerange="-2.269 2.269"/>
     <!-- HeadYaw: vmax 8.26797 rad/s; force limit 2.269 N m = type-1 motor stall torque 15.1 mN m x reduction 150.27 -->
-    <position name="HeadPitch" joint="HeadPitch" kp="21.1" ctrlrange="-0.671952 0.514872" forcerange="-2.616 2.616"/>
+    <position name="HeadPitch" joint="HeadPitch" kp="21.1" kv="0.7204" ctrlrange="-0.671952 0.514872" forcerange="-2.616 2.616"/>
     <!-- HeadPitch: vmax 7.19407 rad/s; force limit 2.616 N m = type-1 motor stall torque 15.1 mN m x reduction 173.22 -->
-    <position name="LShoulderPitch" joint="LShoulderPitch" kp="21.1" ctrlrange="-2.08567 2.08567" forcerange="-2.269 2.269"/>
+    <position name="LShoulderPitch" joint="LShoulderPitch" kp="21.1" kv="0.8096" ctrlrange="-2.08567 2.08567" forcerange="-2.269 2.269"/>
     <!-- LShoulderPitch: vmax 8.26797 rad/s; force limit 2.269 N m = type-1 motor stall torque 15.1 mN m x reduction 150.27 -->
-    <position name="LShoulderRoll" joint="LShoulderRoll" kp="21.1" ctrlrange="-0.314159 1.32645" forcerange="-2.616 2.616"/>
+    <position name="LShoulderRoll" joint="LShoulderRoll" kp="21.1" kv="0.7204" ctrlrange="-0.314159 1.32645" forcerange="-2.616 2.616"/>
     <!-- LShoulderRoll: vmax 7.19407 rad/s; force limit 2.616 N m = type-1 motor stall torque 15.1 mN m x reduction 173.22 -->
-    <position name="LElbowYaw" joint="LElbowYaw" kp="21.1" ctrlrange="-2.08567 2.08567" forcerange="-2.269 2.269"/>
+    <position name="LElbowYaw" joint="LElbowYaw" kp="21.1" kv="0.8096" ctrlrange="-2.08567 2.08567" forcerange="-2.269 2.269"/>
     <!-- LElbowYaw: vmax 8.26797 rad/s; force limit 2.269 N m = type-1 motor stall torque 15.1 mN m x reduction 150.27 -->
-    <position name="LElbowRoll" joint="LElbowRoll" kp="21.1" ctrlrange="-1.54462 -0.0349066" forcerange="-2.616 2.616"/>
+    <position name="LElbowRoll" joint="LElbowRoll" kp="21.1" kv="0.7204" ctrlrange="-1.54462 -0.0349066" forcerange="-2.616 2.616"/>
     <!-- LElbowRoll: vmax 7.19407 rad/s; force limit 2.616 N m = type-1 motor stall torque 15.1 mN m x reduction 173.22 -->
-    <position name="LWristYaw" joint="LWristYaw" kp="21.1" ctrlrange="-1.82387 1.82387" forcerange="-0.764 0.764"/>
+    <position name="LWristYaw" joint="LWristYaw" kp="21.1" kv="1.053" ctrlrange="-1.82387 1.82387" forcerange="-0.764 0.764"/>
     <!-- LWristYaw: vmax 24.6229 rad/s; force limit 0.764 N m = type-1 motor stall torque 15.1 mN m x reduction 50.61 -->
-    <position name="RShoulderPitch" joint="RShoulderPitch" kp="21.1" ctrlrange="-2.08567 2.08567" forcerange="-2.269 2.269"/>
+    <position name="RShoulderPitch" joint="RShoulderPitch" kp="21.1" kv="0.8096" ctrlrange="-2.08567 2.08567" forcerange="-2.269 2.269"/>
     <!-- RShoulderPitch: vmax 8.26797 rad/s; force limit 2.269 N m = type-1 motor stall torque 15.1 mN m x reduction 150.27 -->
-    <position name="RShoulderRoll" joint="RShoulderRoll" kp="21.1" ctrlrange="-1.32645 0.314159" forcerange="-2.616 2.616"/>
+    <position name="RShoulderRoll" joint="RShoulderRoll" kp="21.1" kv="0.7204" ctrlrange="-1.32645 0.314159" forcerange="-2.616 2.616"/>
     <!-- RShoulderRoll: vmax 7.19407 rad/s; force limit 2.616 N m = type-1 motor stall torque 15.1 mN m x reduction 173.22 -->
-    <position name="RElbowYaw" joint="RElbowYaw" kp="21.1" ctrlrange="-2.08567 2.08567" forcerange="-2.269 2.269"/>
+    <position name="RElbowYaw" joint="RElbowYaw" kp="21.1" kv="0.8096" ctrlrange="-2.08567 2.08567" forcerange="-2.269 2.269"/>
     <!-- RElbowYaw: vmax 8.26797 rad/s; force limit 2.269 N m = type-1 motor stall torque 15.1 mN m x reduction 150.27 -->
-    <position name="RElbowRoll" joint="RElbowRoll" kp="21.1" ctrlrange="0.0349066 1.54462" forcerange="-2.616 2.616"/>
+    <position name="RElbowRoll" joint="RElbowRoll" kp="21.1" kv="0.7204" ctrlrange="0.0349066 1.54462" forcerange="-2.616 2.616"/>
     <!-- RElbowRoll: vmax 7.19407 rad/s; force limit 2.616 N m = type-1 motor stall torque 15.1 mN m x reduction 173.22 -->
-    <position name="RWristYaw" joint="RWristYaw" kp="21.1" ctrlrange="-1.82387 1.82387" forcerange="-0.764 0.764"/>
+    <position name="RWristYaw" joint="RWristYaw" kp="21.1" kv="1.053" ctrlrange="-1.82387 1.82387" forcerange="-0.764 0.764"/>
     <!-- RWristYaw: vmax 24.6229 rad/s; force limit 0.764 N m = type-1 motor stall torque 15.1 mN m x reduction 50.61 -->
-    <position name="LHipYawPitch" joint="LHipYawPitch" kp="60" ctrlrange="-1.14529 0.740718" forcerange="-14.8 14.8"/>
+    <position name="LHipYawPitch" joint="LHipYawPitch" kp="60" kv="0" ctrlrange="-1.14529 0.740718" forcerange="-14.8 14.8"/>
     <!-- LHipYawPitch: vmax 4.16174 rad/s; force limit 14.8 N m = Webots V5 maxTorque of the 201.3-ratio leg joints -->
-    <position name="LHipRoll" joint="LHipRoll" kp="60" ctrlrange="-0.379435 0.79046" forcerange="-14.8 14.8"/>
+    <position name="LHipRoll" joint="LHipRoll" kp="60" kv="0" ctrlrange="-0.379435 0.79046" forcerange="-14.8 14.8"/>
     <!-- LHipRoll: vmax 4.16174 rad/s; force limit 14.8 N m = Webots V5 maxTorque of the 201.3-ratio leg joints -->
-    <position name="LHipPitch" joint="LHipPitch" kp="60" ctrlrange="-1.53589 0.48398" forcerange="-9.8 9.8"/>
+    <position name="LHipPitch" joint="LHipPitch" kp="60" kv="0" ctrlrange="-1.53589 0.48398" forcerange="-9.8 9.8"/>
     <!-- LHipPitch: vmax 6.40239 rad/s; force limit 9.8 N m = Webots V5 maxTorque of the 130.85-ratio leg joints -->
-    <position name="LKneePitch" joint="LKneePitch" kp="60" ctrlrange="-0.0923279 2.11255" forcerange="-9.8 9.8"/>
+    <position name="LKneePitch" joint="LKneePitch" kp="60" kv="0" ctrlrange="-0.0923279 2.11255" forcerange="-9.8 9.8"/>
     <!-- LKneePitch: vmax 6.40239 rad/s; force limit 9.8 N m = Webots V5 maxTorque of the 130.85-ratio leg joints -->
-    <position name="LAnklePitch" joint="LAnklePitch" kp="60" ctrlrange="-1.18944 0.922581" forcerange="-9.8 9.8"/>
+    <position name="LAnklePitch" joint="LAnklePitch" kp="60" kv="0" ctrlrange="-1.18944 0.922581" forcerange="-9.8 9.8"/>
     <!-- LAnklePitch: vmax 6.40239 rad/s; force limit 9.8 N m = Webots V5 maxTorque of the 130.85-ratio leg joints -->
-    <position name="LAnkleRoll" joint="LAnkleRoll" kp="60" ctrlrange="-0.397761 0.768992" forcerange="-14.8 14.8"/>
+    <position name="LAnkleRoll" joint="LAnkleRoll" kp="60" kv="0" ctrlrange="-0.397761 0.768992" forcerange="-14.8 14.8"/>
     <!-- LAnkleRoll: vmax 4.16174 rad/s; force limit 14.8 N m = Webots V5 maxTorque of the 201.3-ratio leg joints -->
-    <position name="RHipRoll" joint="RHipRoll" kp="60" ctrlrange="-0.79046 0.379435" forcerange="-14.8 14.8"/>
+    <position name="RHipRoll" joint="RHipRoll" kp="60" kv="0" ctrlrange="-0.79046 0.379435" forcerange="-14.8 14.8"/>
     <!-- RHipRoll: vmax 4.16174 rad/s; force limit 14.8 N m = Webots V5 maxTorque of the 201.3-ratio leg joints -->
-    <position name="RHipPitch" joint="RHipPitch" kp="60" ctrlrange="-1.53589 0.48398" forcerange="-9.8 9.8"/>
+    <position name="RHipPitch" joint="RHipPitch" kp="60" kv="0" ctrlrange="-1.53589 0.48398" forcerange="-9.8 9.8"/>
     <!-- RHipPitch: vmax 6.40239 rad/s; force limit 9.8 N m = Webots V5 maxTorque of the 130.85-ratio leg joints -->
-    <position name="RKneePitch" joint="RKneePitch" kp="60" ctrlrange="-0.0923279 2.11255" forcerange="-9.8 9.8"/>
+    <position name="RKneePitch" joint="RKneePitch" kp="60" kv="0" ctrlrange="-0.0923279 2.11255" forcerange="-9.8 9.8"/>
     <!-- RKneePitch: vmax 6.40239 rad/s; force limit 9.8 N m = Webots V5 maxTorque of the 130.85-ratio leg joints -->
-    <position name="RAnklePitch" joint="RAnklePitch" kp="60" ctrlrange="-1.1863 0.932006" forcerange="-9.8 9.8"/>
+    <position name="RAnklePitch" joint="RAnklePitch" kp="60" kv="0" ctrlrange="-1.1863 0.932006" forcerange="-9.8 9.8"/>
     <!-- RAnklePitch: vmax 6.40239 rad/s; force limit 9.8 N m = Webots V5 maxTorque of the 130.85-ratio leg joints -->
-    <position name="RAnkleRoll" joint="RAnkleRoll" kp="60" ctrlrange="-0.768992 0.397761" forcerange="-14.8 14.8"/>
+    <position name="RAnkleRoll" joint="RAnkleRoll" kp="60" kv="0" ctrlrange="-0.768992 0.397761" forcerange="-14.8 14.8"/>
     <!-- RAnkleRoll: vmax 4.16174 rad/s; force limit 14.8 N m = Webots V5 maxTorque of the 201.3-ratio leg joints -->
   </actuator>
   <sensor>

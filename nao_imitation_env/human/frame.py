@@ -39,9 +39,13 @@ class HumanFrame:
 
     def __post_init__(self) -> None:
         if self.positions_world_m.shape != (NUM_SEGMENTS, 3):
-            raise ValueError(f"positions_world_m must be (23, 3), got {self.positions_world_m.shape}")
+            raise ValueError(
+                f"positions_world_m must be (23, 3), got {self.positions_world_m.shape}"
+            )
         if self.orientations_wxyz.shape != (NUM_SEGMENTS, 4):
-            raise ValueError(f"orientations_wxyz must be (23, 4), got {self.orientations_wxyz.shape}")
+            raise ValueError(
+                f"orientations_wxyz must be (23, 4), got {self.orientations_wxyz.shape}"
+            )
         if self.joint_angles_rad is not None and self.joint_angles_rad.shape != (NUM_JOINTS, 3):
             raise ValueError(f"joint_angles_rad must be (22, 3), got {self.joint_angles_rad.shape}")
         if self.com_world_m is not None and self.com_world_m.shape != (3,):

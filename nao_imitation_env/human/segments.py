@@ -39,7 +39,12 @@ JOINT_NAME_ALIASES: dict[str, str] = {
 }
 
 #: Order of the 4 MVN foot contact flags.
-FOOT_CONTACT_NAMES: tuple[str, ...] = ("LeftFoot_Heel", "LeftFoot_Toe", "RightFoot_Heel", "RightFoot_Toe")
+FOOT_CONTACT_NAMES: tuple[str, ...] = (
+    "LeftFoot_Heel",
+    "LeftFoot_Toe",
+    "RightFoot_Heel",
+    "RightFoot_Toe",
+)
 
 NUM_SEGMENTS = len(SEGMENT_NAMES)
 NUM_JOINTS = len(JOINTS)
