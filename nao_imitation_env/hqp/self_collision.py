@@ -80,7 +80,8 @@ class SelfCollisionConstraint(Constraint):
         pairs: ``(i_point, j_capsule)`` index pairs, one constraint row each; default every
             combination.
         margin_m: extra gap kept beyond the radii.
-        activation_m: pairs with a gap ``d`` larger than this produce no constraint.
+        activation_m: pairs with a gap ``d`` larger than this produce no constraint (inf:
+            every pair always does).
         gain: fraction of the gap the step may close, in (0, 1].
         slack_weight: weight of the violation outside the hard level.
     """
@@ -110,8 +111,8 @@ class SelfCollisionConstraint(Constraint):
                 raise HqpError(f"{name}: pair ({i}, {j}) is out of range")
         if margin_m < 0 or not np.isfinite(margin_m):
             raise HqpError(f"{name}: margin_m must be finite and >= 0, got {margin_m}")
-        if activation_m < 0 or not np.isfinite(activation_m):
-            raise HqpError(f"{name}: activation_m must be finite and >= 0, got {activation_m}")
+        if not activation_m >= 0:  # inf (every pair always active) is allowed; NaN is not
+            raise HqpError(f"{name}: activation_m must be >= 0, got {activation_m}")
         super().__init__(len(self.pairs), slack_weight, name)
         self.margin_m = float(margin_m)
         self.activation_m = float(activation_m)
