@@ -69,7 +69,7 @@ def test_zero_action_is_exactly_the_analytic_controller():
     assert steps == pytest.approx(read_mvnx(SHORT_TAKE).duration_s / 1.5 / 0.02, abs=1)
     analytic = run_episode(SHORT_TAKE, 1.5, info["sim_seed"])
     timing = ("step_ms_median", "step_ms_p99", "policy")
-    assert {k: v for k, v in info["episode"].items() if k not in timing} == {
+    assert {k: v for k, v in info["episode_metrics"].items() if k not in timing} == {
         k: v for k, v in analytic.items() if k not in timing
     }
 
@@ -101,7 +101,7 @@ def test_a_fall_terminates_with_the_fall_in_info():
         if terminated or truncated:
             break
     assert terminated and not truncated
-    assert info["fell"] and info["episode"]["fell"]
+    assert info["fell"] and info["episode_metrics"]["fell"]
     assert 0.0 < info["fall_time_s"] < 3.0
     assert info["reward_terms"]["fall"] < 0 and reward < 0
 
@@ -134,3 +134,69 @@ def test_renders_rgb_frames():
         pytest.fail(f"rgb_array rendering failed (needs MUJOCO_GL=egl or osmesa): {reason}")
     out = json.loads(result.stdout.strip().splitlines()[-1])
     assert out["shape"] == [480, 640, 3] and out["std"] > 20.0
+
+
+def test_importing_the_package_registers_the_env_without_loading_mujoco():
+    script = (
+        "import sys, nao_imitation_env\n"
+        "from gymnasium.envs.registration import registry\n"
+        "spec = registry['NaoImitation-v0']\n"
+        "print(spec.entry_point, 'mujoco' in sys.modules, 'pinocchio' in sys.modules)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=True
+    )
+    entry_point, mujoco_loaded, pinocchio_loaded = result.stdout.split()
+    assert entry_point == "nao_imitation_env.envs.nao_imitation:NaoImitationEnv"
+    assert (mujoco_loaded, pinocchio_loaded) == ("False", "False")
+
+
+def test_info_carries_the_metrics_and_they_add_up_to_the_episode_record():
+    env = gym.make("NaoImitation-v0")
+    _, info = env.reset(seed=2, options={"take": ARM_TAKE, "speed": 2.0})
+    assert info["take"] == "left_arm_raise" and info["speed"] == 2.0
+    rng = np.random.default_rng(1)
+    hand, margin, rewards = [], [], []
+    while True:
+        _, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 2))
+        for name in ("hand_error_mm", "foot_error_mm", "joint_rmse_deg", "com_error_mm"):
+            assert name in info
+        assert reward == pytest.approx(sum(info["reward_terms"].values()))
+        assert set(info["reward_terms"]) == {"alive", "track", "balance", "action", "fall"}
+        hand.append(info["hand_error_mm"])
+        margin.append(info["zmp_margin_mm"])
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    record = info["episode_metrics"]
+    assert record["take"] == "left_arm_raise" and record["seed"] == info["sim_seed"]
+    assert info["limit_violations"] == record["limit_violations"] == 0
+    # The episode's metrics are the aggregates of the per-tick values the env reported.
+    assert record["hand_error_mm"] == pytest.approx(np.mean([h for h in hand if h is not None]))
+    assert record["zmp_margin_min_mm"] == pytest.approx(min(m for m in margin if m is not None))
+    assert record["ticks"] == len(rewards)
+
+
+def test_default_takes_are_the_bundled_ones_plus_nao_imitation_takes(monkeypatch, real_takes):
+    from nao_imitation_env.envs.nao_imitation import default_takes
+    from nao_imitation_env.evaluation.takes import TakeNotFoundError, bundled_takes
+
+    monkeypatch.delenv("NAO_IMITATION_TAKES", raising=False)
+    assert default_takes() == bundled_takes() and len(bundled_takes()) >= 10
+    monkeypatch.setenv("NAO_IMITATION_TAKES", str(real_takes[0].parent))
+    assert default_takes() == bundled_takes() + real_takes
+    monkeypatch.setenv("NAO_IMITATION_TAKES", str(PROJECT_ROOT / "no-such-folder"))
+    with pytest.raises(TakeNotFoundError, match="NAO_IMITATION_TAKES.*no-such-folder"):
+        default_takes()
+
+
+def test_speeds_are_drawn_from_the_range_and_bad_options_are_rejected():
+    env = gym.make("NaoImitation-v0", takes=[SHORT_TAKE], speed_range=(1.5, 3.0))
+    speeds = [env.reset(seed=s)[1]["speed"] for s in range(8)]
+    assert all(1.5 <= v <= 3.0 for v in speeds) and len(set(speeds)) == 8
+    with pytest.raises(ValueError, match="speed 5"):
+        env.reset(options={"speed": 5.0})
+    with pytest.raises(Exception, match="no such take"):
+        env.reset(options={"take": PROJECT_ROOT / "missing.mvnx"})
+    with pytest.raises(ValueError, match="speed_range"):
+        gym.make("NaoImitation-v0", speed_range=(0.1, 2.0))

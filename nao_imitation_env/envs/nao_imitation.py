@@ -1,48 +1,103 @@
 """``NaoImitation-v0``: learn residual balance corrections on top of the imitation controller.
 
-One episode plays one take at one speed through the same closed loop as ``nao-imitate
-evaluate`` (:class:`~nao_imitation_env.evaluation.episode.ClosedLoop`: TakeSource ->
-Controller -> its safety layer -> MujocoTransport). Each environment step is one control tick
-(20 ms at 50 Hz).
+## Description
+NAO imitates a recorded human take through the same closed loop as ``nao-imitate evaluate``
+(:class:`~nao_imitation_env.evaluation.episode.ClosedLoop`: TakeSource -> Controller -> its
+safety layer -> MujocoTransport). The agent does not command joints: it adds a small, bounded
+offset to the CoM reference of the analytic balance filter, so that fast playback stops
+falling. One environment step is one control tick (``dt`` = 20 ms at 50 Hz; physics runs at a
+finer step inside it).
 
-**Episodes.** ``reset(seed=..., options=...)`` picks a take uniformly from ``takes`` (default:
-the bundled synthetic takes plus the ``*.mvnx`` in ``NAO_IMITATION_TAKES`` when set) and a
-speed uniformly from ``speed_range``; ``options={"take": path, "speed": s}`` fixes either. The
-simulator's own seed (start offsets, pushes, sensor noise) is drawn from the environment's
-generator, so everything is deterministic under ``reset(seed=...)``. The robot settles on
-``stand`` before the take starts (not part of the episode).
+## Episodes
+``reset(seed=..., options=...)`` draws, from the environment's generator, a take uniformly
+from ``takes`` (default: the bundled synthetic takes in ``mocap/demo`` plus the ``*.mvnx`` in
+``NAO_IMITATION_TAKES`` when set), a speed uniformly from ``speed_range`` (default 1.0 to 2.0,
+within 0.5 to 3) and the simulator's seed (start offsets, pushes, sensor noise).
+``options={"take": path, "speed": s}`` fixes the take or the speed (the other draws are made
+all the same, so they do not shift). The robot settles ``settle_s`` (0.5 s) on ``stand`` before
+the take starts; that is not part of the episode. Everything is deterministic under
+``reset(seed=...)``.
 
-**Action.** ``Box(-1, 1, (2,))``: the residual CoM offset (x, y) in the support frame, times
-the balance filter's ``residual_bound_m`` (2 cm). It is added to the retargeted CoM reference
-before the balance filter keeps the ZMP inside the support polygon. A zero action gives exactly
-the analytic controller.
+## Action space
+``Box(-1, 1, (2,), float32)``; values outside are clipped.
 
-**Observation.** ``Box(-OBS_BOUND, OBS_BOUND, (75,), float32)`` (values clipped to 100), see
-:mod:`nao_imitation_env.envs.observation`: joint angles and velocities, gravity direction and
-gyro from the IMU, the CoM and the measured CoP relative to the support polygon, the support
-phase, the balance references, a 0.3 s preview of the human CoM, and the speed. Only what the
-real robot measures or the controller plans; no simulator ground truth.
+===  ==========================================  =======================================
+idx  action                                      unit after scaling
+===  ==========================================  =======================================
+0    residual CoM offset along x (forward)       ``a[0] * residual_bound_m`` m, support
+1    residual CoM offset along y (left)          ``a[1] * residual_bound_m`` m, support
+===  ==========================================  =======================================
 
-**Reward** per step (simulator ground truth is used here, as training runs in simulation)::
+``residual_bound_m`` is the balance filter's bound, 0.02 m by default, so the range is
++-20 mm per axis in the support frame (x forward, y left, origin midway between the soles in
+double support, on the stance sole otherwise). The offset is added to the retargeted CoM
+reference before the balance filter keeps the ZMP inside the support polygon, so no action can
+push the reference out of it. **A zero action is exactly the analytic controller.**
 
-    r = w_alive
-        + w_track * exp(-(e_hand / 0.05 m)^2)        e_hand: mean hand error, m
-        + w_balance * clip(d_cop / 0.03 m, -1, 1)    d_cop: measured CoP to support edge, m
-        - w_action * ||a||^2
-        - w_fall * [fell]
+## Observation space
+``Box(-100, 100, (75,), float32)`` (entries clipped to +-100, NaN replaced by 0), from what the
+real robot measures and what the controller plans, never the simulator's ground truth, so a
+trained policy can run on the robot. Positions are in the support frame of the current tick, m.
+The table is in :mod:`nao_imitation_env.envs.observation`; in short:
 
-with ``(w_alive, w_track, w_balance, w_action, w_fall) = (1.0, 0.5, 0.5, 0.1, 10.0)``
-(``reward_weights``). Falling early forfeits the alive terms of the rest of the take.
+=====  ====  =====================================================================
+slice  size  content
+=====  ====  =====================================================================
+0:24   24    measured joint angles, rad
+24:48  24    joint velocities from the encoders, rad/s
+48:51  3     gravity direction in the torso frame (IMU orientation)
+51:54  3     gyro, rad/s
+54:57  3     planned CoM relative to the support polygon centroid; signed edge distance
+57:61  4     measured CoP (foot force sensors) likewise; 1 if the feet carry load
+61:64  3     support phase one-hot (double, left, right)
+64:68  4     the balance filter's CoM and ZMP references relative to the centroid
+68:74  6     preview of the human CoM 0.1, 0.2, 0.3 s of take time ahead, scaled to NAO
+74     1     playback speed
+=====  ====  =====================================================================
 
-**Termination** on a fall (DESIGN.md: torso origin below 0.20 m, tilt over 50 deg, or a body
-other than the feet on the floor); **truncation** at the end of the take.
+## Rewards
+Per step, with the simulator's ground truth (training runs in simulation)::
 
-**info** per step: ``hand_error_mm``, ``com_error_mm``, ``zmp_margin_mm`` (this tick; None when
-not available), ``fell``, ``fall_time_s``, ``take``, ``speed``, ``sim_seed``, ``reward_terms``;
-at the last step also ``episode``: the full ``report.json`` record of the episode.
+    r = w_alive                                          alive
+        + w_track   * exp(-(e_hand / 50 mm)^2)           tracking
+        + w_balance * clip(d_cop / 30 mm, -1, 1)         balance margin
+        - w_action  * ||a||^2                            action
+        - w_fall    * [fell]                             fall (the terminating step)
 
-**Rendering.** ``render_mode="rgb_array"``: the robot beside a stick figure of the human
-reference (MuJoCo offscreen, ``MUJOCO_GL=egl`` or ``osmesa``), 480 x 640 x 3 uint8.
+``e_hand``: mean distance of the robot's hands to their targets (``hand_error_mm`` of this
+tick; the term is 0 when the controller has no hand target); ``d_cop``: signed distance of the
+measured CoP to the edge of the loaded feet's polygon (``zmp_margin_mm``, positive inside; 0
+when no foot is loaded). Default weights ``(w_alive, w_track, w_balance, w_action, w_fall) =
+(1.0, 0.5, 0.5, 0.1, 10.0)`` (``reward_weights`` overrides them). A fall forfeits the alive and
+tracking reward of the rest of the take; ``info["reward_terms"]`` has each weighted term.
+
+## Episode end
+- **terminated** when the robot falls (DESIGN.md ``fell``: torso origin below 0.20 m, torso tilt
+  over 50 deg, or a body other than the feet touching the floor);
+- **truncated** when the take has been played to its end (``duration / speed / dt`` steps).
+
+## info
+Every step (and ``reset``) with this tick's values under DESIGN.md's metric names (None when
+not available): ``hand_error_mm``, ``foot_error_mm`` (swing foot, single support only),
+``joint_rmse_deg``, ``com_error_mm``, ``zmp_margin_mm`` (the episode reports its minimum as
+``zmp_margin_min_mm``); the episode so far:
+``fell``, ``fall_time_s``, ``limit_violations``; and ``take`` (file stem), ``speed``,
+``sim_seed``, ``reward_terms``. At the last step also ``episode_metrics``: the episode's full
+``report.json`` record (``policy`` = ``"env"``), the same as ``run_episode`` gives; its
+``step_ms_median`` and ``step_ms_p99`` are compute times, the only values that are not
+deterministic. (Not
+``episode``: Gymnasium's and SB3's episode-statistics wrappers own that key.)
+
+## Rendering
+``render_mode="rgb_array"``: the robot beside a stick figure of the human reference (MuJoCo
+offscreen; set ``MUJOCO_GL=egl`` or ``osmesa`` without a display), 480 x 640 x 3 uint8.
+
+## Arguments
+``gymnasium.make("NaoImitation-v0", takes=None, speed_range=(1.0, 2.0), episode_config=None,
+reward_weights=None, render_mode=None)``, see :class:`NaoImitationEnv`.
+
+## Version history
+- v0: first version.
 """
 
 from __future__ import annotations
@@ -64,21 +119,41 @@ from nao_imitation_env.envs.observation import (
     residual_from_action,
 )
 from nao_imitation_env.evaluation.episode import ClosedLoop, EpisodeConfig, _metric_targets
-from nao_imitation_env.evaluation.metrics import fall_reason, measured_support_polygon
-from nao_imitation_env.evaluation.takes import bundled_takes, resolve_takes
+from nao_imitation_env.evaluation.metrics import measured_support_polygon
+from nao_imitation_env.evaluation.takes import TakeNotFoundError, bundled_takes, resolve_takes
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.human.source import MAX_SPEED, MIN_SPEED
 from nao_imitation_env.robot.model import NaoModel
 
 DEFAULT_REWARD_WEIGHTS = {"alive": 1.0, "track": 0.5, "balance": 0.5, "action": 0.1, "fall": 10.0}
+#: Hand error (mm) at which the tracking term has fallen to 1/e.
+TRACK_SCALE_MM = 50.0
+#: CoP margin (mm) at which the balance term saturates at +-1.
+MARGIN_SCALE_MM = 30.0
+#: Per-tick metrics in ``info`` (DESIGN.md names; ``zmp_margin_mm`` is this tick's value of what
+#: the episode reports as ``zmp_margin_min_mm``). No timings: ``info`` is deterministic.
+TICK_METRIC_NAMES: tuple[str, ...] = (
+    "hand_error_mm",
+    "foot_error_mm",
+    "joint_rmse_deg",
+    "com_error_mm",
+    "zmp_margin_mm",
+)
 
 
 def default_takes() -> list[Path]:
-    """The bundled synthetic takes plus those in ``NAO_IMITATION_TAKES`` (if set)."""
+    """The bundled synthetic takes plus the ``*.mvnx`` in ``NAO_IMITATION_TAKES`` (if set).
+
+    Raises :class:`TakeNotFoundError` if ``NAO_IMITATION_TAKES`` names no folder of takes.
+    """
     takes = bundled_takes()
     folder = os.environ.get("NAO_IMITATION_TAKES")
-    if folder and Path(folder).is_dir():
-        takes += sorted(Path(folder).glob("*.mvnx"))
+    if folder:
+        try:
+            extra = resolve_takes([folder])
+        except TakeNotFoundError as exc:
+            raise TakeNotFoundError(f"NAO_IMITATION_TAKES: {exc}") from None
+        takes += [p for p in extra if p not in takes]
     return takes
 
 
@@ -137,19 +212,23 @@ class NaoImitationEnv(gym.Env):
 
     # -- Gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode: a take and a speed from ``options`` or drawn from the generator."""
         super().reset(seed=seed)
         options = options or {}
         rng = self.np_random
-        path = (
-            Path(options["take"])
-            if "take" in options
-            else self.takes[int(rng.integers(len(self.takes)))]
-        )
-        if "speed" in options:
-            speed = float(options["speed"])
-        else:
-            speed = float(rng.uniform(*self.speed_range))
+        # Draw all three numbers every time so a fixed take or speed leaves the others unchanged.
+        take_index = int(rng.integers(len(self.takes)))
+        speed = float(rng.uniform(*self.speed_range))
         self._sim_seed = int(rng.integers(2**31 - 1))
+        path = self.takes[take_index]
+        if options.get("take") is not None:
+            path = Path(options["take"])
+            if not path.is_file():
+                raise TakeNotFoundError(f"reset(options={{'take': ...}}): no such take {path}")
+        if options.get("speed") is not None:
+            speed = float(options["speed"])
+            if not MIN_SPEED <= speed <= MAX_SPEED:
+                raise ValueError(f"reset: speed {speed} outside [{MIN_SPEED}, {MAX_SPEED}]")
         if self.loop is not None:
             self.loop.close()
         self._take_path = path
@@ -159,22 +238,24 @@ class NaoImitationEnv(gym.Env):
         self.loop.reset()
         self._observer.reset()
         self._figure = None
-        return self._observer(self.loop), self._info({})
+        return self._observer(self.loop), self._info(dict.fromkeys(TICK_METRIC_NAMES), {})
 
     def step(self, action):
+        """One control tick with ``action`` (2,) in [-1, 1] (clipped) as the CoM residual."""
         loop = self.loop
         if loop is None:
             raise RuntimeError("reset() must be called before step()")
         a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
         truth = loop.tick(residual_from_action(a, residual_bound_m(loop)))
         obs = self._observer(loop)
-        terms = self._reward_terms(truth, a)
-        reward = float(sum(terms.values()))
+        tick = self._tick_metrics(truth)
         terminated = bool(loop.metrics.fell)
         truncated = not terminated and loop.source.finished(loop.sim.time_s)
-        info = self._info(terms)
+        terms = self._reward_terms(tick, terminated, a)
+        reward = float(sum(terms.values()))
+        info = self._info(tick, terms)
         if terminated or truncated:
-            info["episode"] = loop.result(self._take_path.stem, "env")
+            info["episode_metrics"] = loop.result(self._take_path.stem, "env")
         return obs, reward, terminated, truncated, info
 
     def render(self):
@@ -212,19 +293,46 @@ class NaoImitationEnv(gym.Env):
             self._take_cache[path] = read_mvnx(path)
         return self._take_cache[path]
 
-    def _reward_terms(self, truth, action: np.ndarray) -> dict[str, float]:
-        w = self.reward_weights
-        targets = _metric_targets(self.loop.controller.last, self.loop.to_world)
+    def _tick_metrics(self, truth) -> dict[str, Any]:
+        """This tick's values of the DESIGN.md metrics (None where not available)."""
+        loop = self.loop
+        last = loop.controller.last
+        targets = _metric_targets(last, loop.to_world)
+        out: dict[str, Any] = dict.fromkeys(TICK_METRIC_NAMES)
         hands = targets.get("hand_targets_world_m")
-        track = 0.0
         if hands is not None:
-            err = float(np.mean(np.linalg.norm(truth.hand_world_m - hands, axis=1)))
-            track = math.exp(-((err / 0.05) ** 2)) if math.isfinite(err) else 0.0
-        balance = 0.0
-        margin = self._cop_margin_m(truth)
-        if margin is not None:
-            balance = max(-1.0, min(1.0, margin / 0.03))
-        fell = fall_reason(truth) is not None
+            err = np.linalg.norm(truth.hand_world_m - hands, axis=1)
+            err = err[np.isfinite(err)]
+            if err.size:
+                out["hand_error_mm"] = 1000.0 * float(err.mean())
+        swing = targets.get("swing_foot_target_world_m")
+        side = targets.get("swing_side")
+        if swing is not None and side in ("left", "right"):
+            sole = truth.sole_world_m[0 if side == "left" else 1]
+            err = float(np.linalg.norm(sole - swing))
+            out["foot_error_mm"] = 1000.0 * err if math.isfinite(err) else None
+        q_human = targets.get("q_human_rad")
+        if q_human is not None:
+            diff = truth.q_rad - np.asarray(q_human, dtype=float)
+            diff = diff[np.isfinite(diff)]
+            if diff.size:
+                out["joint_rmse_deg"] = math.degrees(math.sqrt(float(diff @ diff) / diff.size))
+        com_ref = targets.get("com_ref_world_m")
+        if com_ref is not None:
+            err = float(np.linalg.norm(truth.com_world_m[:2] - np.asarray(com_ref)[:2]))
+            out["com_error_mm"] = 1000.0 * err if math.isfinite(err) else None
+        polygon = measured_support_polygon(truth)
+        if polygon is not None and np.all(np.isfinite(truth.cop_world_m)):
+            out["zmp_margin_mm"] = 1000.0 * float(polygon.signed_distance(truth.cop_world_m))
+        return out
+
+    def _reward_terms(self, tick: dict[str, Any], fell: bool, action: np.ndarray):
+        """The weighted reward terms of the module docstring, from this tick's metrics."""
+        w = self.reward_weights
+        hand_mm = tick["hand_error_mm"]
+        track = 0.0 if hand_mm is None else math.exp(-((hand_mm / TRACK_SCALE_MM) ** 2))
+        margin_mm = tick["zmp_margin_mm"]
+        balance = 0.0 if margin_mm is None else max(-1.0, min(1.0, margin_mm / MARGIN_SCALE_MM))
         return {
             "alive": w["alive"],
             "track": w["track"] * track,
@@ -233,32 +341,15 @@ class NaoImitationEnv(gym.Env):
             "fall": -w["fall"] if fell else 0.0,
         }
 
-    @staticmethod
-    def _cop_margin_m(truth) -> float | None:
-        polygon = measured_support_polygon(truth)
-        if polygon is None or not np.all(np.isfinite(truth.cop_world_m)):
-            return None
-        return float(polygon.signed_distance(truth.cop_world_m))
-
-    def _info(self, terms: dict[str, float]) -> dict[str, Any]:
-        loop = self.loop
-        truth = loop.truth
-        targets = _metric_targets(loop.controller.last, loop.to_world)
-        hands = targets.get("hand_targets_world_m")
-        com_ref = targets.get("com_ref_world_m")
-        margin = self._cop_margin_m(truth)
+    def _info(self, tick: dict[str, Any], terms: dict[str, float]) -> dict[str, Any]:
+        metrics = self.loop.metrics
         return {
-            "hand_error_mm": None
-            if hands is None
-            else 1000.0 * float(np.mean(np.linalg.norm(truth.hand_world_m - hands, axis=1))),
-            "com_error_mm": None
-            if com_ref is None
-            else 1000.0 * float(np.linalg.norm(truth.com_world_m[:2] - com_ref)),
-            "zmp_margin_mm": None if margin is None else 1000.0 * margin,
-            "fell": loop.metrics.fell,
-            "fall_time_s": loop.metrics.fall_time_s,
+            **tick,
+            "fell": metrics.fell,
+            "fall_time_s": metrics.fall_time_s,
+            "limit_violations": metrics.limit_violations,
             "take": self._take_path.stem,
-            "speed": loop.speed,
+            "speed": self.loop.speed,
             "sim_seed": self._sim_seed,
             "reward_terms": terms,
         }
