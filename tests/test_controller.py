@@ -1,0 +1,133 @@
+"""The controller on bad input: it keeps running, and what it sends stays safe.
+
+Real components throughout (pinocchio, piqp, the retargeter, the bundled synthetic take); the
+robot is the kinematic one (it is where the plan says) unless a test says otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from nao_imitation_env.control.controller import Controller
+from nao_imitation_env.control.kinematic import KinematicRobot
+from nao_imitation_env.control.safety import command_within_limits
+from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.human.source import TakeSource
+from nao_imitation_env.robot.model import NaoModel
+
+from conftest import PROJECT_ROOT
+
+TAKE = PROJECT_ROOT / "mocap" / "demo" / "left_arm_raise.mvnx"
+
+
+@pytest.fixture(scope="module")
+def nao() -> NaoModel:
+    return NaoModel.load()
+
+
+def _start(nao: NaoModel):
+    controller = Controller(nao)
+    robot = KinematicRobot(nao)
+    controller.reset(robot.state(nao.stand_q(), 0.0))
+    return controller, robot, TakeSource(read_mvnx(TAKE))
+
+
+def _run(controller, robot, frames, t0=0.0, corrupt_state=None):
+    """Step through (time, frame) pairs; returns the commands sent."""
+    q = controller.q_plan
+    previous = controller.safety.last_command_rad
+    commands = []
+    for t, frame in frames:
+        state = robot.state(q, t)
+        if corrupt_state is not None:
+            state = corrupt_state(state)
+        command = controller.step(frame, state)
+        assert command_within_limits(command.q_cmd_rad, previous, controller.dt_s)
+        previous = command.q_cmd_rad
+        commands.append(command.q_cmd_rad)
+        q = controller.last.q_plan
+    return np.array(commands)
+
+
+def test_nan_frames_are_held_and_commands_stay_safe(nao):
+    controller, robot, source = _start(nao)
+    dt = controller.dt_s
+    good = [(k * dt, source.latest(k * dt)) for k in range(100)]
+    _run(controller, robot, good)
+    held = controller.last.hands_target_world_m.copy()
+    bad = []
+    for k in range(100, 130):
+        frame = source.latest(k * dt)
+        positions = frame.positions_world_m.copy()
+        positions[5] = np.nan
+        bad.append((k * dt, dataclasses.replace(frame, positions_world_m=positions)))
+    commands = _run(controller, robot, bad)
+    assert np.all(np.isfinite(commands))
+    # The last valid targets are held while the frames are rejected.
+    assert np.allclose(controller.last.hands_target_world_m, held, atol=1e-9)
+    assert controller.retargeter.rejected_frames == 30
+
+
+def test_nan_measurements_do_not_break_the_loop(nao):
+    controller, robot, source = _start(nao)
+    dt = controller.dt_s
+
+    def corrupt(state):
+        return dataclasses.replace(
+            state,
+            torso_quat_wxyz=np.full(4, np.nan),
+            fsr_left_n=np.full(4, np.nan),
+            fsr_right_n=np.array([np.inf, -5.0, np.nan, 1e9]),
+        )
+
+    commands = _run(
+        controller,
+        robot,
+        [(k * dt, source.latest(k * dt)) for k in range(80)],
+        corrupt_state=corrupt,
+    )
+    assert np.all(np.isfinite(commands))
+    assert not controller.last.tipping
+
+
+def test_lost_stream_goes_back_to_stand_within_limits(nao):
+    controller, robot, source = _start(nao)
+    dt = controller.dt_s
+    _run(controller, robot, [(k * dt, source.latest(k * dt)) for k in range(150)])
+    raised = controller.safety.last_command_rad
+    stand = nao.stand_joints_rad()
+    assert np.abs(raised - stand).max() > 0.3, "the arm is up before the stream is lost"
+    # No new frame for 16 s: the same frame again and again, then nothing at all.
+    last = source.latest(149 * dt)
+    frames = [(k * dt, last if k < 200 else None) for k in range(150, 950)]
+    commands = _run(controller, robot, frames)
+    assert controller.safety.stale
+    distance = np.abs(commands - stand).max(axis=1)
+    assert np.all(np.diff(distance[100:]) <= 1e-12), "it moves steadily back to stand"
+    assert distance[-1] < 1e-6
+
+
+def test_measured_tipping_suspends_imitation(nao):
+    controller, robot, source = _start(nao)
+    dt = controller.dt_s
+    _run(controller, robot, [(k * dt, source.latest(k * dt)) for k in range(20)])
+    tilt = math.radians(40.0)
+    tipped = np.array([math.cos(tilt / 2), 0.0, math.sin(tilt / 2), 0.0])
+
+    def corrupt(state):
+        return dataclasses.replace(state, torso_quat_wxyz=tipped)
+
+    before = controller.safety.last_command_rad
+    commands = _run(
+        controller,
+        robot,
+        [(k * dt, source.latest(k * dt)) for k in range(20, 60)],
+        corrupt_state=corrupt,
+    )
+    assert controller.last.tipping
+    # Imitation stopped: the command no longer follows the raising arm, it holds.
+    assert np.abs(commands[-1] - before).max() < 1e-6
