@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import PROJECT_ROOT
 
 from nao_imitation_env.control.controller import Controller
 from nao_imitation_env.control.kinematic import KinematicRobot
@@ -18,8 +19,6 @@ from nao_imitation_env.control.safety import command_within_limits
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.human.source import TakeSource
 from nao_imitation_env.robot.model import NaoModel
-
-from conftest import PROJECT_ROOT
 
 TAKE = PROJECT_ROOT / "mocap" / "demo" / "left_arm_raise.mvnx"
 
