@@ -1,0 +1,80 @@
+"""NaoImitation-v0 with Stable-Baselines3: its env checker, and a real PPO run whose saved policy
+drives evaluation (``run_episode(..., policy=PATH)``) exactly as it acted in the environment."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import PROJECT_ROOT
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_checker import check_env
+
+import nao_imitation_env  # noqa: F401  (registers NaoImitation-v0)
+from nao_imitation_env.evaluation.episode import run_episode
+from nao_imitation_env.evaluation.policy import PolicyError, load_policy
+
+SHORT_TAKE = PROJECT_ROOT / "mocap" / "demo" / "weight_shift_left.mvnx"
+TIMING = ("step_ms_median", "step_ms_p99", "policy")
+
+
+def test_passes_stable_baselines3_env_checker():
+    env = gym.make("NaoImitation-v0").unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # SB3 reports problems as warnings: none allowed
+        check_env(env, warn=True, skip_render_check=True)
+
+
+def test_ppo_trains_saves_reloads_and_drives_evaluation(tmp_path):
+    env = gym.make("NaoImitation-v0", takes=[SHORT_TAKE], speed_range=(1.5, 2.5))
+    model = PPO(
+        "MlpPolicy",
+        env,
+        n_steps=64,
+        batch_size=32,
+        n_epochs=2,
+        seed=0,
+        device="cpu",
+        policy_kwargs={"net_arch": [32, 32]},
+    )
+    model.learn(256)
+    assert model.num_timesteps == 256
+    path = tmp_path / "residual.zip"
+    model.save(path)
+
+    policy = load_policy(path)
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(
+        policy.model.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
+    )
+
+    # The loaded policy through the environment, then through evaluation: the same episode.
+    obs, info = env.reset(seed=11, options={"take": SHORT_TAKE, "speed": 2.0})
+    actions = []
+    while True:
+        action, _ = model.predict(obs, deterministic=True)
+        actions.append(action)
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    assert np.abs(np.asarray(actions)).max() > 1e-3  # a real residual, not the analytic loop
+    in_env = info["episode_metrics"]
+    evaluated = run_episode(SHORT_TAKE, 2.0, info["sim_seed"], policy=path)
+    assert evaluated["policy"] == str(path)
+    assert {k: v for k, v in evaluated.items() if k not in TIMING} == {
+        k: v for k, v in in_env.items() if k not in TIMING
+    }
+    # And it is not the analytic controller's episode.
+    analytic = run_episode(SHORT_TAKE, 2.0, info["sim_seed"])
+    assert analytic["com_error_mm"] != evaluated["com_error_mm"]
+
+
+def test_a_file_that_is_not_a_policy_is_a_clear_error(tmp_path):
+    bad = tmp_path / "notes.zip"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(PolicyError, match="notes.zip: not a Stable-Baselines3 policy"):
+        load_policy(bad)
+    with pytest.raises(PolicyError, match="no such policy file"):
+        load_policy(tmp_path / "missing.zip")

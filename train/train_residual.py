@@ -1,0 +1,210 @@
+"""Train a residual balance policy on ``NaoImitation-v0`` with Stable-Baselines3.
+
+The policy learns the bounded CoM offset (x, y) that the environment adds to the analytic
+balance filter's reference (see :mod:`nao_imitation_env.envs.nao_imitation`). Run from the
+project root, with the ``train`` extra installed::
+
+    python train/train_residual.py --name ppo_fast --timesteps 50000 --speeds 1.5,3
+
+Defaults come from ``train/configs/residual_ppo.json`` (``--config`` another file); flags
+override them. Writes, under ``--out`` (default ``runs/<name>``):
+
+- ``model.zip``: the final policy (loadable by ``nao-imitate evaluate --policy``);
+- ``checkpoints/<name>_<steps>_steps.zip`` every ``checkpoint_every`` steps;
+- ``tb/``: TensorBoard logs (``tensorboard --logdir runs``);
+- ``training.json``: what the model card needs: algorithm, hyperparameters, takes (file stems),
+  speeds, seed, steps, wall time, library versions.
+
+Environments run in ``SubprocVecEnv`` worker processes when there is more than one (default:
+one per core), else in-process. Everything is seeded from ``--seed`` (environment draws and
+network initialisation); SB3 on CPU with one environment repeats a run exactly, more workers
+repeat it up to the order of floating-point reductions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+DEFAULT_CONFIG = HERE / "configs" / "residual_ppo.json"
+
+
+def parse_speeds(text: str) -> tuple[float, float]:
+    """``"1.5,3"`` -> (1.5, 3.0); one number means a fixed speed."""
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speeds {text!r}: expected MIN,MAX") from None
+    if len(values) == 1:
+        values *= 2
+    if len(values) != 2 or values[0] > values[1]:
+        raise argparse.ArgumentTypeError(f"--speeds {text!r}: expected MIN,MAX with MIN <= MAX")
+    return values[0], values[1]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="JSON defaults")
+    p.add_argument("--name", default=None, help="run name (default: <algo>_seed<seed>)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>)")
+    p.add_argument("--algo", choices=("ppo", "sac"), default=None)
+    p.add_argument("--timesteps", type=int, default=None, help="environment steps in total")
+    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (0: one per core)")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--speeds", type=parse_speeds, default=None, help="MIN,MAX playback speed")
+    p.add_argument(
+        "--takes", nargs="+", default=None, help="MVNX files/folders (default: env default)"
+    )
+    p.add_argument("--checkpoint-every", type=int, default=None, help="steps between saves")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def load_config(args: argparse.Namespace) -> dict[str, Any]:
+    """The config file with the flags given on the command line applied over it."""
+    try:
+        config = json.loads(Path(args.config).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SystemExit(f"train_residual: cannot read config {args.config}: {exc}") from None
+    config.pop("_comment", None)
+    for key in ("algo", "timesteps", "n_envs", "seed", "takes", "checkpoint_every"):
+        value = getattr(args, key)
+        if value is not None:
+            config[key] = value
+    if args.speeds is not None:
+        config["speeds"] = list(args.speeds)
+    if not config.get("n_envs"):
+        config["n_envs"] = max(1, os.cpu_count() or 1)
+    config["name"] = args.name or f"{config['algo']}_seed{config['seed']}"
+    return config
+
+
+def make_env_fn(takes: list[str] | None, speeds: tuple[float, float], rank: int, seed: int):
+    """A picklable factory of one monitored environment (for SubprocVecEnv workers)."""
+
+    def make():
+        import gymnasium as gym
+        from stable_baselines3.common.monitor import Monitor
+
+        import nao_imitation_env  # noqa: F401  (registers NaoImitation-v0)
+
+        env = gym.make("NaoImitation-v0", takes=takes or None, speed_range=speeds)
+        env.action_space.seed(seed + rank)  # reset seeds come from VecEnv.seed(seed) in SB3
+        return Monitor(env, info_keywords=("take", "speed"))
+
+    return make
+
+
+class TqdmProgress:
+    """SB3 callback factory: a tqdm bar over the environment steps (tqdm is a core dependency;
+    SB3's own bar needs ``rich``)."""
+
+    @staticmethod
+    def create(total: int):
+        from stable_baselines3.common.callbacks import BaseCallback
+        from tqdm import tqdm
+
+        class _Bar(BaseCallback):
+            def _on_training_start(self) -> None:
+                self.bar = tqdm(total=total, unit="step", desc="training", smoothing=0.05)
+
+            def _on_step(self) -> bool:
+                self.bar.update(self.training_env.num_envs)
+                return True
+
+            def _on_training_end(self) -> None:
+                self.bar.close()
+
+        return _Bar()
+
+
+def build_model(config: dict[str, Any], env, tb_dir: Path):
+    import stable_baselines3 as sb3
+
+    algo = config["algo"]
+    params = dict(config.get(algo, {}))
+    cls = {"ppo": sb3.PPO, "sac": sb3.SAC}[algo]
+    return cls(
+        "MlpPolicy",
+        env,
+        seed=config["seed"],
+        tensorboard_log=str(tb_dir),
+        device="cpu",
+        verbose=0,
+        **params,
+    )
+
+
+def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
+    """Train per ``config``; returns the path of the final ``model.zip``."""
+    import stable_baselines3 as sb3
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from nao_imitation_env.envs.nao_imitation import default_takes
+    from nao_imitation_env.evaluation.takes import resolve_takes
+
+    takes = [str(p) for p in resolve_takes(config["takes"])] if config["takes"] else None
+    speeds = tuple(float(v) for v in config["speeds"])
+    n_envs, seed = int(config["n_envs"]), int(config["seed"])
+    torch.set_num_threads(1)  # the workers use the cores; torch threads would fight them
+    fns = [make_env_fn(takes, speeds, rank, seed) for rank in range(n_envs)]
+    env = SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
+    out.mkdir(parents=True, exist_ok=True)
+    model = build_model(config, env, out / "tb")
+    every = max(1, int(config["checkpoint_every"]) // n_envs)
+    callbacks = [CheckpointCallback(every, str(out / "checkpoints"), name_prefix=config["name"])]
+    if progress:
+        callbacks.append(TqdmProgress.create(int(config["timesteps"])))
+    t0 = time.perf_counter()
+    try:
+        model.learn(
+            int(config["timesteps"]), callback=CallbackList(callbacks), tb_log_name=config["name"]
+        )
+    finally:
+        env.close()
+    wall_s = time.perf_counter() - t0
+    model_path = out / "model.zip"
+    model.save(str(model_path))
+    take_stems = [Path(p).stem for p in (takes or [str(p) for p in default_takes()])]
+    record = {
+        **config,
+        "env_id": "NaoImitation-v0",
+        "takes": take_stems,
+        "num_timesteps": int(model.num_timesteps),
+        "wall_time_s": round(wall_s, 1),
+        "steps_per_s": round(model.num_timesteps / wall_s, 1),
+        "versions": {
+            "python": platform.python_version(),
+            "stable_baselines3": sb3.__version__,
+            "torch": torch.__version__,
+        },
+    }
+    (out / "training.json").write_text(json.dumps(record, indent=2) + "\n")
+    return model_path
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    config = load_config(args)
+    out = args.out or Path("runs") / config["name"]
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError as exc:
+        print(f"train_residual: {exc}; install the train extra", file=sys.stderr)
+        return 1
+    path = train(config, out, progress=not args.no_progress)
+    print(f"saved {path} ({config['timesteps']} steps, {config['n_envs']} envs)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
