@@ -171,3 +171,18 @@ def test_cli_bad_file_is_one_line_error(tmp_path: Path):
     assert proc.returncode == 1
     assert "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "cut.mvnx" in proc.stderr
+
+
+def test_preview_on_a_recording_looks_ahead_and_keeps_the_quality(real_takes_dir: Path):
+    take = read_mvnx(real_takes_dir / "bending_down.mvnx")
+    reactive = _result(str(real_takes_dir / "bending_down.mvnx"))
+    preview = retarget_offline(take, preview_s=0.6, nao_model=_nao())
+    assert preview.limit_violations == 0
+    assert preview.com_margin_m().min() >= 0.005
+    # With the future known, the ZMP reference moves before the reactive one does.
+    lead = np.abs(preview.zmp_ref - reactive.zmp_ref).max()
+    assert lead > 0.002, f"the preview changed the ZMP reference by only {lead * 1e3:.2f} mm"
+    soles = _sole_placements(preview)
+    for k in range(2):
+        drift = max(np.linalg.norm(s[k].translation - soles[0][k].translation) for s in soles)
+        assert drift < 1e-3

@@ -17,6 +17,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="output .npz file")
     parser.add_argument("--speed", type=float, default=1.0, help="playback speed, 0.5 to 3")
     parser.add_argument("--rate", type=float, default=50.0, help="control rate, Hz (default 50)")
+    parser.add_argument(
+        "--preview",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="let the balance filter look S seconds ahead in the take (default 0: reactive)",
+    )
     parser.add_argument("--plot", type=Path, help="also write a PNG of balance and hand tracking")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
 
@@ -30,7 +37,9 @@ def main(args: argparse.Namespace) -> int:
     from nao_imitation_env.human.mvnx import read_mvnx
 
     take = read_mvnx(args.take)
-    result = retarget_offline(take, speed=args.speed, rate_hz=args.rate)
+    if not 0.0 <= args.preview <= 2.0:
+        raise NaoImitationError(f"--preview must be within 0 and 2 s, got {args.preview}")
+    result = retarget_offline(take, speed=args.speed, rate_hz=args.rate, preview_s=args.preview)
     try:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         result.save_npz(args.out)

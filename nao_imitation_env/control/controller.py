@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -77,6 +78,8 @@ class ControllerConfig:
         knee_min_rad: the plan keeps the knees bent at least this much: a straight knee is a
             singularity of the foot constraints (on bending_down the legs chattered between
             their velocity limits with the knee at 0).
+        knee_reach_rad: the base-height target is capped at what the stance legs reach with
+            the knees bent this much (see :meth:`Controller._reachable_base_height_m`).
         tipping_tilt_rad: measured torso tilt beyond the plan's at which the robot counts as
             tipping (imitation stops, the safety layer returns to ``stand``).
         min_foot_force_n: a foot carrying less than this has no centre of pressure.
@@ -93,6 +96,7 @@ class ControllerConfig:
     cop_feedback_gain: float = 0.0
     cop_feedback_bound_m: float = 0.02
     knee_min_rad: float = 0.15
+    knee_reach_rad: float = 0.3
     tipping_tilt_rad: float = math.radians(25.0)
     min_foot_force_n: float = 2.0
     self_collision: bool = True
@@ -225,6 +229,11 @@ class Controller:
         self._sole_ids = [nao_model.pin_frame_id(s) for s in nao.SOLE_SITES.values()]
         self._hand_ids = [nao_model.pin_frame_id(s) for s in nao.HAND_SITES.values()]
         self._fsr_xy = self._fsr_positions_in_sole()
+        # The hip-ankle distance with the knee at knee_reach_rad.
+        a, b = nao.THIGH_LENGTH_M, nao.TIBIA_LENGTH_M
+        self._leg_reach_m = math.sqrt(
+            a * a + b * b + 2.0 * a * b * math.cos(self.config.knee_reach_rad)
+        )
         self.safety = SafetyLayer(self.dt_s, nao_model.stand_joints_rad(), self.config.safety)
         self.balance = BalanceFilter(self.config.balance)
         self.retargeter = Retargeter(config=self.config.retarget)
@@ -307,10 +316,12 @@ class Controller:
         frame: HumanFrame | None,
         state: RobotState,
         residual_com_m: np.ndarray | None = None,
+        preview: Sequence[Targets] | None = None,
     ) -> JointCommand:
         """One control tick: the newest human frame (or None) and the measured state in, the
         joint command out. ``residual_com_m`` (2,) is the learned CoM correction in the support
-        frame (bounded by the balance filter)."""
+        frame (bounded by the balance filter). ``preview`` (recordings only) holds the
+        retargeter's targets of the next ticks, so the balance filter can look ahead."""
         if self._q is None:
             raise RuntimeError("Controller.reset(state) must be called before step()")
         t0 = time.perf_counter()
@@ -329,7 +340,9 @@ class Controller:
         balance_out = None
         hqp = None
         if targets is not None and not self._tipping:
-            balance_out = self._balance(targets, support_pose, polygon, cop, residual_com_m)
+            balance_out = self._balance(
+                targets, support_pose, polygon, cop, residual_com_m, preview
+            )
             self._set_hqp_targets(targets, support_pose, balance_out, polygon)
             hqp = self.solver.solve(self._q)
             self._q = hqp.q_next
@@ -421,9 +434,21 @@ class Controller:
         polygon: SupportPolygon,
         cop: np.ndarray | None,
         residual_com_m: np.ndarray | None,
+        preview: Sequence[Targets] | None = None,
     ) -> BalanceOutput:
         rot = _rot_z(float(support_pose[2]))[:2, :2]
         reference = transform_points(support_pose, targets.com_ref_support_m)
+        window = None
+        if preview:
+            soles = self._sole_poses()
+            window = np.array(
+                [
+                    transform_points(
+                        support_frame_pose(t.support_phase, *soles), t.com_ref_support_m
+                    )
+                    for t in preview
+                ]
+            )
         if cop is not None and self.last is not None and self.config.cop_feedback_gain > 0:
             error = cop - self.last.zmp_ref_world_m
             bound = self.config.cop_feedback_bound_m
@@ -431,6 +456,8 @@ class Controller:
                 self._cop_correction - self.config.cop_feedback_gain * error, -bound, bound
             )
             reference = reference + self._cop_correction
+            if window is not None:
+                window = window + self._cop_correction
         residual = None if residual_com_m is None else rot @ np.asarray(residual_com_m, float)
         target_polygon = None
         if self._contact == SupportPhase.DOUBLE and targets.support_phase != SupportPhase.DOUBLE:
@@ -442,7 +469,12 @@ class Controller:
                 targets.com_target_phase, *self._sole_poses(), frame="world"
             )
         return self.balance.step(
-            reference, polygon, self.dt_s, residual_m=residual, target_polygon=target_polygon
+            reference,
+            polygon,
+            self.dt_s,
+            residual_m=residual,
+            target_polygon=target_polygon,
+            preview_m=window,
         )
 
     def _set_hqp_targets(
@@ -466,6 +498,7 @@ class Controller:
         base_rotation = rz @ targets.base_rotation_support
         tilt_cos = float(base_rotation[2, 2])
         base_z = targets.base_height_m - nao.HIP_OFFSET_Z_M * (1.0 - tilt_cos)
+        base_z = self._reachable_base_height_m(base_z, balance_out.com_next_m, rz[:2, 1])
         stack.base_height.set_target_position(np.array([0.0, 0.0, base_z]))
         stack.base_orientation.set_target_rotation(base_rotation)
         stack.head_orientation.set_target_rotation(rz @ targets.head_rotation_support)
@@ -486,6 +519,31 @@ class Controller:
                 )
             )
         self._hands_target_world = hands_world
+
+    def _reachable_base_height_m(
+        self, base_z_m: float, com_world_m: np.ndarray, support_y_axis: np.ndarray
+    ) -> float:
+        """``base_z_m`` capped at the torso height the stance legs reach over the CoM target.
+
+        The hips stand about over the CoM: hip ``k`` at ``h_k = c + s_k a y_s`` (``c`` the CoM
+        target, ``a`` = HIP_OFFSET_Y_M, ``s_k`` = +1 left, -1 right, ``y_s`` the support
+XX
+        and ``L`` the hip-ankle distance with the knee bent ``knee_reach_rad``, the torso is at
+        most ``FOOT_HEIGHT_M + min_k sqrt(L^2 - d_k^2) + HIP_OFFSET_Z_M`` high. Above that the
+        target is out of reach: with the CoM over one foot the legs lean, the knees stop at
+        ``knee_min_rad`` and the linearised height task, at its maximum, swung the hips and the
+        torso between their velocity limits every tick (kick, single-leg stance).
+        """
+        reach2 = self._leg_reach_m**2
+        lowest = math.inf
+        for k, sole in enumerate(self._soles_world):
+            if not self._is_stance(k, self._contact):
+                continue
+            side = 1.0 if k == 0 else -1.0
+            hip = com_world_m + side * nao.HIP_OFFSET_Y_M * support_y_axis
+            d2 = float(np.sum((hip - sole.translation[:2]) ** 2))
+            lowest = min(lowest, math.sqrt(max(reach2 - d2, 0.0)))
+        return min(base_z_m, nao.FOOT_HEIGHT_M + lowest + nao.HIP_OFFSET_Z_M)
 
     def _torso_quat_wxyz(self) -> np.ndarray:
         x, y, z, w = self._q[3:7]

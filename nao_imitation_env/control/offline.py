@@ -19,6 +19,7 @@ from nao_imitation_env.control.kinematic import KinematicRobot
 from nao_imitation_env.control.safety import command_within_limits
 from nao_imitation_env.human.source import TakeSource
 from nao_imitation_env.human.take import Take
+from nao_imitation_env.retarget import Retargeter
 from nao_imitation_env.robot import constants as nao
 from nao_imitation_env.robot.model import NaoModel
 
@@ -132,8 +133,14 @@ def retarget_offline(
     rate_hz: float = 50.0,
     nao_model: NaoModel | None = None,
     config: ControllerConfig | None = None,
+    preview_s: float = 0.0,
 ) -> OfflineResult:
-    """Retarget ``take`` played at ``speed`` with the controller at ``rate_hz`` (no physics)."""
+    """Retarget ``take`` played at ``speed`` with the controller at ``rate_hz`` (no physics).
+
+    ``preview_s`` > 0 lets the balance filter look that far ahead: a first pass of the
+    retargeter over the take gives the targets of every tick, and each tick sees the next
+    ``round(preview_s / dt)`` of them (a recording knows its future; a live stream does not).
+    """
     nao_model = nao_model or NaoModel.load()
     config = config or ControllerConfig(control_rate_hz=rate_hz)
     controller = Controller(nao_model, config)
@@ -143,6 +150,11 @@ def retarget_offline(
     q = nao_model.stand_q()
     controller.reset(robot.state(q, 0.0))
     n_ticks = int(math.floor(source.duration_s / dt)) + 1
+    ahead: list = []
+    horizon = round(preview_s / dt)
+    if horizon > 0:
+        look_ahead = Retargeter(config=config.retarget)
+        ahead = [look_ahead.step(source.latest(k * dt)) for k in range(n_ticks)]
     rows: dict[str, list] = {k: [] for k in OfflineResult.__dataclass_fields__}
     state = controller.solver.state
     sole_ids = [nao_model.pin_frame_id(s) for s in nao.SOLE_SITES.values()]
@@ -151,7 +163,8 @@ def retarget_offline(
     q = controller.q_plan
     for k in range(n_ticks):
         t = k * dt
-        command = controller.step(source.latest(t), robot.state(q, t))
+        window = [a for a in ahead[k + 1 : k + 1 + horizon] if a is not None] or None
+        command = controller.step(source.latest(t), robot.state(q, t), preview=window)
         info = controller.last
         q = info.q_plan
         violations += not command_within_limits(command.q_cmd_rad, previous, dt)
