@@ -265,11 +265,17 @@ class HierarchicalQP:
         weighted_jac = stack.weight[:, None] * stack.jac
         target = stack.weight * stack.rhs
         target -= weighted_jac @ v  # the level wants A z = target, A = W J Z
-        if stack.n_ineq:  # rows with no bound at all (padding) are harmless in the checks
-            con, lower, upper = stack.con, stack.lower, stack.upper
-            slack_w = stack.slack_weight
-        else:
-            con = lower = upper = slack_w = None
+        con = lower = upper = slack_w = None
+        if stack.n_ineq:
+            # Rows with no finite bound (inactive self-collision pairs, polygon padding) bind
+            # nothing: leave them out of the QP and of what is passed down.
+            bounded = np.isfinite(stack.lower) | np.isfinite(stack.upper)
+            if bounded.all():
+                con, lower, upper = stack.con, stack.lower, stack.upper
+                slack_w = stack.slack_weight
+            elif bounded.any():
+                con, lower, upper = stack.con[bounded], stack.lower[bounded], stack.upper[bounded]
+                slack_w = stack.slack_weight[bounded]
         method, iterations, failed = "none", 0, False
         identity = basis is self._identity  # level 0: skip the products with the identity
         a_mat = weighted_jac if identity else weighted_jac @ basis
