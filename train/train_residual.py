@@ -116,7 +116,8 @@ class TqdmProgress:
                 self.bar = tqdm(total=total, unit="step", desc="training", smoothing=0.05)
 
             def _on_step(self) -> bool:
-                self.bar.update(self.training_env.num_envs)
+                # SB3 stops at a whole rollout past the total: keep the bar at most full.
+                self.bar.update(min(self.training_env.num_envs, total - self.bar.n))
                 return True
 
             def _on_training_end(self) -> None:
