@@ -78,3 +78,35 @@ def test_a_file_that_is_not_a_policy_is_a_clear_error(tmp_path):
         load_policy(bad)
     with pytest.raises(PolicyError, match="no such policy file"):
         load_policy(tmp_path / "missing.zip")
+
+
+def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path):
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location(
+        "train_residual", PROJECT_ROOT / "train" / "train_residual.py"
+    )
+    train_residual = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train_residual)
+    config = json.loads((PROJECT_ROOT / "train" / "configs" / "residual_ppo.json").read_text())
+    config["ppo"].update(n_steps=64, batch_size=32, n_epochs=1)
+    config_path = tmp_path / "tiny.json"
+    config_path.write_text(json.dumps(config))
+    out = tmp_path / "run"
+    argv = ["--config", str(config_path), "--name", "tiny", "--out", str(out), "--timesteps",
+            "256", "--n-envs", "2", "--seed", "7", "--speeds", "2,2.5", "--takes", str(SHORT_TAKE),
+            "--checkpoint-every", "128", "--no-progress"]  # fmt: skip
+    assert train_residual.main(argv) == 0
+    record = json.loads((out / "training.json").read_text())
+    assert record["takes"] == ["weight_shift_left"] and record["speeds"] == [2.0, 2.5]
+    assert record["seed"] == 7 and record["n_envs"] == 2 and record["num_timesteps"] == 256
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
+        "tiny_128_steps.zip",
+        "tiny_256_steps.zip",
+    ]
+    assert any((out / "tb").rglob("events.out.tfevents.*"))
+    policy = load_policy(out / "model.zip")
+    assert type(policy.model).__name__ == "PPO"
+    # A bad take list is one clear line and exit code 1 (the later --takes wins).
+    assert train_residual.main([*argv, "--takes", str(tmp_path / "none.mvnx")]) == 1

@@ -202,7 +202,13 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError as exc:
         print(f"train_residual: {exc}; install the train extra", file=sys.stderr)
         return 1
-    path = train(config, out, progress=not args.no_progress)
+    from nao_imitation_env.errors import NaoImitationError
+
+    try:
+        path = train(config, out, progress=not args.no_progress)
+    except NaoImitationError as exc:  # a bad take list, a bad NAO_IMITATION_TAKES
+        print(f"train_residual: {exc}", file=sys.stderr)
+        return 1
     print(f"saved {path} ({config['timesteps']} steps, {config['n_envs']} envs)")
     return 0
 
