@@ -200,3 +200,20 @@ def test_speeds_are_drawn_from_the_range_and_bad_options_are_rejected():
         env.reset(options={"take": PROJECT_ROOT / "missing.mvnx"})
     with pytest.raises(ValueError, match="speed_range"):
         gym.make("NaoImitation-v0", speed_range=(0.1, 2.0))
+    with pytest.raises(ValueError, match="unknown terms \\['tracking'\\]"):
+        gym.make("NaoImitation-v0", reward_weights={"tracking": 1.0})
+
+
+def test_reward_weights_scale_their_terms():
+    options = {"take": ARM_TAKE, "speed": 1.0}
+    plain = gym.make("NaoImitation-v0")
+    heavy = gym.make("NaoImitation-v0", reward_weights={"track": 2.0, "action": 0.0})
+    plain.reset(seed=0, options=options)
+    heavy.reset(seed=0, options=options)
+    for _ in range(30):
+        _, _, _, _, a = plain.step(np.array([0.5, -0.5]))
+        _, _, _, _, b = heavy.step(np.array([0.5, -0.5]))
+    assert a["reward_terms"]["track"] > 0
+    assert b["reward_terms"]["track"] == pytest.approx(4 * a["reward_terms"]["track"])
+    assert a["reward_terms"]["action"] == pytest.approx(-0.1 * 0.5)  # w * ||(0.5, -0.5)||^2
+    assert b["reward_terms"]["action"] == 0

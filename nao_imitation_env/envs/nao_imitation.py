@@ -188,6 +188,12 @@ class NaoImitationEnv(gym.Env):
             raise ValueError("no takes: bundled takes missing and none given")
         self.speed_range = (lo, hi)
         self.episode_config = episode_config or EpisodeConfig()
+        unknown = set(reward_weights or {}) - set(DEFAULT_REWARD_WEIGHTS)
+        if unknown:
+            raise ValueError(
+                f"reward_weights: unknown terms {sorted(unknown)}; known: "
+                f"{sorted(DEFAULT_REWARD_WEIGHTS)}"
+            )
         self.reward_weights = DEFAULT_REWARD_WEIGHTS | (reward_weights or {})
         self.render_mode = render_mode
         self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_SIZE,), np.float32)
