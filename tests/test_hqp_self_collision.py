@@ -231,9 +231,11 @@ def test_closed_loop_arm_does_not_hit_the_leg(real_takes_dir, nao):
     take = read_mvnx(real_takes_dir / "test_mocap.mvnx")
     hits_free, record_free = closed_loop(nao, take, self_collision=False)
     hits, record = closed_loop(nao, take, self_collision=True)
-    # Without the constraint the left wrist hits the left thigh and the hand is blocked.
-    assert ("l_wrist", "LThigh") in hits_free
+    # Without the constraint the left arm runs into the body (the wrist into the thigh, or
+    # the forearm into the torso, depending on how it approaches the start pose) and the hand
+    # is held back; with it, no arm touches the body and the hand follows better.
+    assert hits_free, "without the constraint the arm should touch the body on this take"
     assert hits == set()
     assert record["fell"] is False and record["limit_violations"] == 0
-    assert record["hand_error_mm"] < 60.0
-    assert record["hand_error_mm"] < 0.6 * record_free["hand_error_mm"]
+    assert record["hand_error_mm"] < 25.0
+    assert record["hand_error_mm"] < record_free["hand_error_mm"]

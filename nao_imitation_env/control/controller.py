@@ -79,12 +79,21 @@ class ControllerConfig:
             singularity of the foot constraints (on bending_down the legs chattered between
             their velocity limits with the knee at 0).
         knee_reach_rad: the base-height target is capped at what the stance legs reach with
-            the knees bent this much (see :meth:`Controller._reachable_base_height_m`).
+            the knees bent this much (see :meth:`Controller._reachable_base_height_m`; ``stand``
+            has 0.40). 0.3 to 0.45 measured alike on the 17 takes; 0.8 bent the
+            knees at once at the start and took the CoP to the sole edge.
         tipping_tilt_rad: measured torso tilt beyond the plan's at which the robot counts as
             tipping (imitation stops, the safety layer returns to ``stand``).
         min_foot_force_n: a foot carrying less than this has no centre of pressure.
         self_collision: keep the arms off the legs, the torso and each other in the plan
             (:func:`~nao_imitation_env.robot.collision_shapes.nao_self_collision`).
+        engage_s: engagement ramp: over this long from the first human frame the HQP targets
+            (hands, head and base orientation, base height, joint angles) blend from the pose
+            held at :meth:`Controller.reset` to the retargeted ones, with a smoothstep weight
+            (0 disables; the balance filter already smooths the CoM). Without it the arms left
+            ``stand`` for the human's pose at full speed and the measured CoP reached the sole
+            edge in the first second. Closed-loop episodes run it on the take's first frame
+            before the take starts (``EpisodeConfig.preroll_s``).
     """
 
     control_rate_hz: float = 50.0
@@ -100,6 +109,7 @@ class ControllerConfig:
     tipping_tilt_rad: float = math.radians(25.0)
     min_foot_force_n: float = 2.0
     self_collision: bool = True
+    engage_s: float = 1.0
 
     @property
     def dt_s(self) -> float:
@@ -176,6 +186,23 @@ def _flat(placement: pin.SE3) -> pin.SE3:
 def _rot_z(yaw_rad: float) -> np.ndarray:
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _slerp(r0: np.ndarray, r1: np.ndarray, alpha: float) -> np.ndarray:
+    """Rotation a fraction ``alpha`` of the way from ``r0`` to ``r1`` (geodesic)."""
+    return r0 @ pin.exp3(alpha * pin.log3(r0.T @ r1))
+
+
+@dataclass(frozen=True)
+class _EngageStart:
+    """The targets of the pose held at :meth:`Controller.reset`, where the engagement ramp
+    starts (world frame; ``q_tracked_rad`` in the joint task's order)."""
+
+    hands_world_m: np.ndarray
+    base_z_m: float
+    base_rotation: np.ndarray
+    head_rotation: np.ndarray
+    q_tracked_rad: np.ndarray
 
 
 def tilt_rad(quat_wxyz: np.ndarray) -> float:
@@ -294,6 +321,17 @@ class Controller:
         self.stack.com.set_target(self.solver.state.com_world_m[:2])
         self.stack.joints.set_target(q[self.nao.pin_q_idx][self._to_tracked])
         self.balance.reset(self.solver.state.com_world_m[:2].copy())
+        # Where the engagement ramp starts: the targets of the pose held now.
+        self._engage_from = _EngageStart(
+            hands_world_m=np.array(
+                [self.stack.left_hand.target.translation, self.stack.right_hand.target.translation]
+            ),
+            base_z_m=float(self.stack.base_height.target.translation[2]),
+            base_rotation=self.stack.base_orientation.target.rotation.copy(),
+            head_rotation=self.stack.head_orientation.target.rotation.copy(),
+            q_tracked_rad=q[self.nao.pin_q_idx][self._to_tracked].copy(),
+        )
+        self._engage_ticks = 0
         self.retargeter = Retargeter(config=self.config.retarget)
         previous = q[self.nao.pin_q_idx] if last_command_rad is None else last_command_rad
         self.safety.reset(previous, state.time_s)
@@ -340,6 +378,7 @@ class Controller:
         balance_out = None
         hqp = None
         if targets is not None and not self._tipping:
+            self._engage_ticks += 1
             balance_out = self._balance(
                 targets, support_pose, polygon, cop, residual_com_m, preview
             )
@@ -491,6 +530,10 @@ class Controller:
         stack.com.set_target(balance_out.com_next_m)
         stack.com_polygon.set_vertices(polygon.shrink(self.config.com_margin_m).vertices_m)
         hands_world = targets.hands_support_m @ rz.T + origin
+        alpha = self._engagement()
+        start = self._engage_from
+        if alpha < 1.0:
+            hands_world = start.hands_world_m + alpha * (hands_world - start.hands_world_m)
         stack.left_hand.set_target_position(hands_world[0])
         stack.right_hand.set_target_position(hands_world[1])
         # The target is the torso origin's height when upright; the legs only set the hip
@@ -499,10 +542,17 @@ class Controller:
         tilt_cos = float(base_rotation[2, 2])
         base_z = targets.base_height_m - nao.HIP_OFFSET_Z_M * (1.0 - tilt_cos)
         base_z = self._reachable_base_height_m(base_z, balance_out.com_next_m, rz[:2, 1])
+        head_rotation = rz @ targets.head_rotation_support
+        q_joints = targets.q_human_rad[self._to_tracked]
+        if alpha < 1.0:
+            base_z = start.base_z_m + alpha * (base_z - start.base_z_m)
+            base_rotation = _slerp(start.base_rotation, base_rotation, alpha)
+            head_rotation = _slerp(start.head_rotation, head_rotation, alpha)
+            q_joints = start.q_tracked_rad + alpha * (q_joints - start.q_tracked_rad)
         stack.base_height.set_target_position(np.array([0.0, 0.0, base_z]))
         stack.base_orientation.set_target_rotation(base_rotation)
-        stack.head_orientation.set_target_rotation(rz @ targets.head_rotation_support)
-        stack.joints.set_target(targets.q_human_rad[self._to_tracked])
+        stack.head_orientation.set_target_rotation(head_rotation)
+        stack.joints.set_target(q_joints)
         if (
             self._contact != SupportPhase.DOUBLE
             and targets.swing_foot_position_support_m is not None
@@ -518,7 +568,14 @@ class Controller:
                     rz @ targets.swing_foot_position_support_m + origin,
                 )
             )
-        self._hands_target_world = hands_world
+
+    def _engagement(self) -> float:
+        """Weight of the retargeted targets in the engagement ramp: the smoothstep
+        ``3 u^2 - 2 u^3`` of ``u = min(1, ticks dt / engage_s)`` (zero speed at both ends)."""
+        if self.config.engage_s <= 0.0:
+            return 1.0
+        u = min(1.0, self._engage_ticks * self.dt_s / self.config.engage_s)
+        return u * u * (3.0 - 2.0 * u)
 
     def _reachable_base_height_m(
         self, base_z_m: float, com_world_m: np.ndarray, support_y_axis: np.ndarray
@@ -526,13 +583,13 @@ class Controller:
         """``base_z_m`` capped at the torso height the stance legs reach over the CoM target.
 
         The hips stand about over the CoM: hip ``k`` at ``h_k = c + s_k a y_s`` (``c`` the CoM
-        target, ``a`` = HIP_OFFSET_Y_M, ``s_k`` = +1 left, -1 right, ``y_s`` the support
-XX
-        and ``L`` the hip-ankle distance with the knee bent ``knee_reach_rad``, the torso is at
-        most ``FOOT_HEIGHT_M + min_k sqrt(L^2 - d_k^2) + HIP_OFFSET_Z_M`` high. Above that the
-        target is out of reach: with the CoM over one foot the legs lean, the knees stop at
-        ``knee_min_rad`` and the linearised height task, at its maximum, swung the hips and the
-        torso between their velocity limits every tick (kick, single-leg stance).
+        target, ``a`` = HIP_OFFSET_Y_M, ``s_k`` = +1 left, -1 right, ``y_s`` = ``support_y_axis``).
+        With ``d_k`` the horizontal distance of ``h_k`` from stance ankle ``k`` and ``L`` the
+        hip-ankle distance with the knee bent ``knee_reach_rad``, the torso origin is at most
+        ``FOOT_HEIGHT_M + min_k sqrt(L^2 - d_k^2) + HIP_OFFSET_Z_M`` high. Above that the target
+        is out of reach: with the CoM over one foot the legs lean, the knees stop at
+        ``knee_min_rad``, and the linearised height task, at its maximum, swung the hips, the
+        torso and the head between their velocity limits every tick (kick, single-leg stance).
         """
         reach2 = self._leg_reach_m**2
         lowest = math.inf

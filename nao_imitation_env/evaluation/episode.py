@@ -9,8 +9,12 @@ Per control tick (period T, 20 ms at 50 Hz), top to bottom::
     metrics.add(sim.ground_truth(), what the controller aimed at, the command sent)
 
 The take starts after ``settle_s`` of holding ``stand`` (through a safety layer), so the seeded
-start offsets have died out when imitation begins. The episode ends with the take or at the
-first fall. Nothing in the loop but the metrics reads the ground truth.
+start offsets have died out when imitation begins, and ``preroll_s`` of engagement: the
+controller is fed the take's first frame, restamped each tick as a person standing still in the
+start pose would stream it, so its engagement ramp (``ControllerConfig.engage_s``) brings the
+robot from ``stand`` to that pose before the take plays. The metrics start with the take. The
+episode ends with the take or at the first fall. Nothing in the loop but the metrics reads the
+ground truth.
 
 Frames: the controller plans in its own floor frame (the soles' mid frame at
 :meth:`Controller.reset`); the simulator's world differs by the seeded start offset. The
@@ -24,7 +28,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +60,9 @@ class EpisodeConfig:
 
     Attributes:
         control_rate_hz: control ticks per second (50 as ALMotion; 100 as the DCM).
-        settle_s: seconds of holding ``stand`` before the take starts.
+        settle_s: seconds of holding ``stand`` before the engagement.
+        preroll_s: seconds of engagement on the take's first frame before the take starts (not
+            in the metrics; 0: the take starts right after ``settle_s``).
         perturbations: what the seed randomises (start offsets, pushes); default
             :meth:`Perturbations.evaluation`.
         noise: sensor noise; default :meth:`SensorNoise.small`.
@@ -65,6 +71,7 @@ class EpisodeConfig:
 
     control_rate_hz: float = 50.0
     settle_s: float = 0.5
+    preroll_s: float = 1.5
     perturbations: Perturbations = field(default_factory=Perturbations.evaluation)
     noise: SensorNoise = field(default_factory=SensorNoise.small)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
@@ -183,14 +190,34 @@ class ClosedLoop:
         self.truth = sim.ground_truth()
         self.controller.reset(self.state, last_command_rad=settle.last_command_rad)
         self.to_world = _ToWorld(controller_frame_in_world(self.truth))
+        self._preroll()
         self.source = TakeSource(self.take, self.speed, start_s=sim.time_s)
         self.metrics = EpisodeMetrics(
             sim.control_period_s,
             start_time_s=sim.time_s,
-            q_start_cmd_rad=settle.last_command_rad,
+            q_start_cmd_rad=self.controller.safety.last_command_rad,
             record_trace=self.record_trace,
         )
         self.frame = None
+
+    def _preroll(self) -> None:
+        """Feed the take's first frame for ``preroll_s``, restamped one take period apart
+        (samples and times before the first frame's), so each tick brings a new frame."""
+        sim = self.sim
+        n = round(self.config.preroll_s / sim.control_period_s)
+        if n <= 0:
+            return
+        first = self.take.frame_at(self.take.start_s)  # what the source shows when it starts
+        period_s = sim.control_period_s * self.speed
+        for i in range(n):
+            back = n - i
+            frame = replace(
+                first, time_s=first.time_s - back * period_s, sample=first.sample - back
+            )
+            sim.send(self.controller.step(frame, self.state))
+            sim.wait_next_tick()
+            self.state = sim.read_state()
+        self.truth = sim.ground_truth()
 
     def tick(self, residual_com_m: np.ndarray | None = None) -> GroundTruth:
         """One control tick; returns the ground truth after it (for metrics and rewards)."""
