@@ -174,6 +174,7 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
         env.close()
     wall_s = time.perf_counter() - t0
     model_path = out / "model.zip"
+    model.tensorboard_log = None  # keep this machine's paths out of the file that is shipped
     model.save(str(model_path))
     take_stems = [Path(p).stem for p in (takes or [str(p) for p in default_takes()])]
     record = {
