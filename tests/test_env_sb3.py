@@ -110,3 +110,22 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
     assert type(policy.model).__name__ == "PPO"
     # A bad take list is one clear line and exit code 1 (the later --takes wins).
     assert train_residual.main([*argv, "--takes", str(tmp_path / "none.mvnx")]) == 1
+
+
+def test_shipped_policies_fit_the_env_and_carry_a_model_card():
+    import json
+
+    folders = sorted(p.parent for p in (PROJECT_ROOT / "policies").glob("*/model.zip"))
+    assert folders, "no policy shipped under policies/"
+    env = gym.make("NaoImitation-v0")
+    sections = ("## Policy", "## Data", "## Speeds", "## Seed", "## Training", "## Metrics")
+    for folder in folders:
+        assert (folder / "model.zip").stat().st_size < 5_000_000
+        policy = load_policy(folder / "model.zip")
+        assert policy.model.observation_space == env.observation_space
+        assert policy.model.action_space == env.action_space
+        card = (folder / "README.md").read_text()
+        assert all(s in card for s in sections), f"{folder.name}: model card lacks a section"
+        record = json.loads((folder / "training.json").read_text())
+        assert {"takes", "speeds", "seed", "num_timesteps"} <= set(record)
+        assert f"--speeds {record['speeds'][0]:g},{record['speeds'][1]:g}" in card
