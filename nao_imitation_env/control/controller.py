@@ -78,6 +78,11 @@ class ControllerConfig:
         knee_min_rad: the plan keeps the knees bent at least this much: a straight knee is a
             singularity of the foot constraints (on bending_down the legs chattered between
             their velocity limits with the knee at 0).
+        leg_velocity_scale: the plan moves the leg joints at most this fraction of their
+            velocity limits (the safety layer still allows all of it). The hands level reaches
+            with the whole body when an arm saturates; at the hips' full 6.4 rad/s the torso
+            swing's second-order effect moved the planned feet by over 1 mm a tick
+            (left_arm_up).
         knee_reach_rad: the base-height target is capped at what the stance legs reach with
             the knees bent this much (see :meth:`Controller._reachable_base_height_m`; ``stand``
             has 0.40). 0.3 to 0.45 measured alike on the 17 takes; 0.8 bent the
@@ -106,6 +111,7 @@ class ControllerConfig:
     cop_feedback_bound_m: float = 0.02
     knee_min_rad: float = 0.15
     knee_reach_rad: float = 0.3
+    leg_velocity_scale: float = 0.7
     tipping_tilt_rad: float = math.radians(25.0)
     min_foot_force_n: float = 2.0
     self_collision: bool = True
@@ -240,7 +246,10 @@ class Controller:
             base="torso",
             leg_joints=_LEG_JOINTS,
             coupled_joints=nao.HIP_YAW_PITCH_PAIR,
-            velocity_limits_rad_s=dict(zip(nao.JOINT_NAMES, nao.V_MAX_RAD_S, strict=True)),
+            velocity_limits_rad_s={
+                name: v * (self.config.leg_velocity_scale if name in _LEG_JOINTS else 1.0)
+                for name, v in zip(nao.JOINT_NAMES, nao.V_MAX_RAD_S, strict=True)
+            },
             velocity_scale=self.config.safety.velocity_scale,
             position_margin_rad=self.config.safety.position_margin_rad,
             self_collision=nao_self_collision(nao_model) if self.config.self_collision else None,
@@ -256,7 +265,8 @@ class Controller:
         self._sole_ids = [nao_model.pin_frame_id(s) for s in nao.SOLE_SITES.values()]
         self._hand_ids = [nao_model.pin_frame_id(s) for s in nao.HAND_SITES.values()]
         self._fsr_xy = self._fsr_positions_in_sole()
-        # The hip-ankle distance with the knee at knee_reach_rad.
+        # Hip-pitch joints and the hip-ankle distance with the knee at knee_reach_rad.
+        self._hip_ids = [model.getJointId(f"{s}HipPitch") for s in "LR"]
         a, b = nao.THIGH_LENGTH_M, nao.TIBIA_LENGTH_M
         self._leg_reach_m = math.sqrt(
             a * a + b * b + 2.0 * a * b * math.cos(self.config.knee_reach_rad)
@@ -582,22 +592,29 @@ class Controller:
     ) -> float:
         """``base_z_m`` capped at the torso height the stance legs reach over the CoM target.
 
-        The hips stand about over the CoM: hip ``k`` at ``h_k = c + s_k a y_s`` (``c`` the CoM
-        target, ``a`` = HIP_OFFSET_Y_M, ``s_k`` = +1 left, -1 right, ``y_s`` = ``support_y_axis``).
-        With ``d_k`` the horizontal distance of ``h_k`` from stance ankle ``k`` and ``L`` the
-        hip-ankle distance with the knee bent ``knee_reach_rad``, the torso origin is at most
+        Hip ``k`` is placed at ``h_k = c + y_s ((p_k - g) . y_s)``: ``c`` the CoM target,
+        ``y_s`` = ``support_y_axis``, ``p_k`` and ``g`` the plan's hip-pitch joint and CoM (only
+        the sideways offset is taken from the plan: the hips stand further out than the CoM
+        when it shifts over one foot, by about a quarter; the forward one follows the torso's
+        pitch, and taking it fed a backward lean that lowered the cap further). With ``d_k``
+        the horizontal distance of ``h_k`` from stance ankle ``k`` and ``L`` the hip-ankle
+        distance with the knee bent ``knee_reach_rad``, the torso origin is at most
         ``FOOT_HEIGHT_M + min_k sqrt(L^2 - d_k^2) + HIP_OFFSET_Z_M`` high. Above that the target
-        is out of reach: with the CoM over one foot the legs lean, the knees stop at
-        ``knee_min_rad``, and the linearised height task, at its maximum, swung the hips, the
-        torso and the head between their velocity limits every tick (kick, single-leg stance).
+        is out of reach: the knees stop at ``knee_min_rad`` and the linearised height task, at
+        its maximum, swung the hips, the torso and the head between their velocity limits every
+        tick (kick, single-leg stance, weight shifts).
         """
+        state = self.solver.state  # kinematics of self._q (updated at the end of each tick)
+        com_plan = state.com_world_m[:2]
         reach2 = self._leg_reach_m**2
         lowest = math.inf
         for k, sole in enumerate(self._soles_world):
             if not self._is_stance(k, self._contact):
                 continue
-            side = 1.0 if k == 0 else -1.0
-            hip = com_world_m + side * nao.HIP_OFFSET_Y_M * support_y_axis
+            sideways = float(
+                (state.data.oMi[self._hip_ids[k]].translation[:2] - com_plan) @ support_y_axis
+            )
+            hip = com_world_m + sideways * support_y_axis
             d2 = float(np.sum((hip - sole.translation[:2]) ** 2))
             lowest = min(lowest, math.sqrt(max(reach2 - d2, 0.0)))
         return min(base_z_m, nao.FOOT_HEIGHT_M + lowest + nao.HIP_OFFSET_Z_M)
