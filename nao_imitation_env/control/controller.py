@@ -83,6 +83,8 @@ class ControllerConfig:
             with the whole body when an arm saturates; at the hips' full 6.4 rad/s the torso
             swing's second-order effect moved the planned feet by over 1 mm a tick
             (left_arm_up).
+        swing_tilt_max_rad: the swing sole's target tilts at most this much from level (see
+            :meth:`Controller._swing_rotation`).
         knee_reach_rad: the base-height target is capped at what the stance legs reach with
             the knees bent this much (see :meth:`Controller._reachable_base_height_m`; ``stand``
             has 0.40). 0.3 to 0.45 measured alike on the 17 takes; 0.8 bent the
@@ -112,6 +114,7 @@ class ControllerConfig:
     knee_min_rad: float = 0.15
     knee_reach_rad: float = 0.3
     leg_velocity_scale: float = 0.7
+    swing_tilt_max_rad: float = 0.1
     tipping_tilt_rad: float = math.radians(25.0)
     min_foot_force_n: float = 2.0
     self_collision: bool = True
@@ -574,10 +577,25 @@ class Controller:
             )
             swing.set_target(
                 pin.SE3(
-                    rz @ targets.swing_foot_rotation_support,
+                    self._swing_rotation(rz @ targets.swing_foot_rotation_support),
                     rz @ targets.swing_foot_position_support_m + origin,
                 )
             )
+
+    def _swing_rotation(self, rotation: np.ndarray) -> np.ndarray:
+        """The swing sole's target rotation tilted back towards level so that its tilt (angle
+        of the sole's z axis from the vertical) is at most ``swing_tilt_max_rad``, about the
+        horizontal axis ``e_z x z_sole``. A human foot pitched toe-down in a kick's backswing
+        put NAO's longer toe into the floor; the scuff threw the robot over the stance sole's
+        outer edge. The position target is the human's, unchanged."""
+        z_sole = rotation[:, 2]
+        tilt = math.acos(max(-1.0, min(1.0, float(z_sole[2]))))
+        excess = tilt - self.config.swing_tilt_max_rad
+        if excess <= 0.0:
+            return rotation
+        axis = np.array([-z_sole[1], z_sole[0], 0.0])  # e_z x z_sole
+        axis /= np.linalg.norm(axis)
+        return pin.exp3(-excess * axis) @ rotation
 
     def _engagement(self) -> float:
         """Weight of the retargeted targets in the engagement ramp: the smoothstep
