@@ -14,8 +14,9 @@ from ``takes`` (default: the bundled synthetic takes in ``mocap/demo`` plus the 
 ``NAO_IMITATION_TAKES`` when set), a speed uniformly from ``speed_range`` (default 1.0 to 2.0,
 within 0.5 to 3) and the simulator's seed (start offsets, pushes, sensor noise).
 ``options={"take": path, "speed": s}`` fixes the take or the speed (the other draws are made
-all the same, so they do not shift). The robot settles ``settle_s`` (0.5 s) on ``stand`` before
-the take starts; that is not part of the episode. Everything is deterministic under
+all the same, so they do not shift). The robot settles ``settle_s`` (0.5 s) on ``stand``, then
+engages on the take's first frame for ``preroll_s`` (1.5 s: the controller blends from the held
+pose to the retargeted one) before the take starts; neither is part of the episode. Everything is deterministic under
 ``reset(seed=...)``.
 
 ## Action space
