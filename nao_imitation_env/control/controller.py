@@ -315,7 +315,7 @@ class Controller:
         soles = [self._data.oMf[i] for i in self._sole_ids]
         mid = pin.SE3.Interpolate(soles[0], soles[1], 0.5)
         base = mid.inverse()
-        # Keep the base's yaw zero in the world: the world x axis is the feet's mean heading.
+        # The world is then that mid frame: origin between the soles, x along their mean heading.
         q[:7] = pin.SE3ToXYZQUAT(base)
         pin.framesForwardKinematics(self._model, self._data, q)
         self._q = q
