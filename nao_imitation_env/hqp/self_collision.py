@@ -117,19 +117,47 @@ class SelfCollisionConstraint(Constraint):
         self.margin_m = float(margin_m)
         self.activation_m = float(activation_m)
         self.gain = check_gain(gain, name)
-        self._point_fid = [self._frame(model, pt.frame) for pt in self.points]
-        self._capsule_fid = [self._frame(model, cap.frame) for cap in self.capsules]
-        self._point_offset = [np.array(pt.offset_m, dtype=float) for pt in self.points]
-        self._seg = [
-            (np.array(c.start_m, dtype=float), np.array(c.end_m, dtype=float))
-            for c in self.capsules
-        ]
+        point_fid = [self._frame(model, pt.frame) for pt in self.points]
+        capsule_fid = [self._frame(model, cap.frame) for cap in self.capsules]
+        # Every distinct frame once: placements and Jacobians are gathered per frame per tick.
+        self._fids = sorted(set(point_fid) | set(capsule_fid))
+        slot = {f: k for k, f in enumerate(self._fids)}
+        self._point_slot = np.array([slot[f] for f in point_fid])
+        self._capsule_slot = np.array([slot[f] for f in capsule_fid])
+        # Local coordinates of every point, then every capsule's start and end, with the slot
+        # of their frame: one batched transform gives all of them in the world.
+        n_p, n_k = len(self.points), len(self.capsules)
+        self._local = np.array(
+            [pt.offset_m for pt in self.points]
+            + [c.start_m for c in self.capsules]
+            + [c.end_m for c in self.capsules],
+            dtype=float,
+        )[:, :, None]
+        self._local_slot = np.concatenate(
+            [self._point_slot, self._capsule_slot, self._capsule_slot]
+        )
+        n_f = len(self._fids)
+        self._hom = np.empty((n_f, 4, 4))
+        # (n_f, nv) 1 where velocity j moves frame k (its joint's support), else 0.
+        self._support = np.zeros((n_f, model.nv))
+        for k, f in enumerate(self._fids):
+            for joint in model.supports[model.frames[f].parentJoint]:
+                if joint > 0:  # 0 is the universe
+                    jm = model.joints[joint]
+                    self._support[k, jm.idx_v : jm.idx_v + jm.nv] = 1.0
         self._c = np.zeros((self.n_rows, model.nv))
         self._lb = np.full(self.n_rows, -np.inf)
         self._ub = np.full(self.n_rows, np.inf)
         self._d = np.full(self.n_rows, np.inf)
         self._pi = np.array([i for i, _ in self.pairs])
         self._cj = np.array([j for _, j in self.pairs])
+        # Rows of the world-points table: each pair's point, capsule start and capsule end.
+        self._row_p = self._pi
+        self._row_a = n_p + self._cj
+        self._row_b = n_p + n_k + self._cj
+        # Frame slot of each pair's point and capsule.
+        self._pair_pslot = self._point_slot[self._pi]
+        self._pair_cslot = self._capsule_slot[self._cj]
         self._radii = (
             np.array([self.points[i].radius_m + self.capsules[j].radius_m for i, j in self.pairs])
             + self.margin_m
@@ -142,34 +170,33 @@ class SelfCollisionConstraint(Constraint):
         raise HqpError(f"{self.name}: no site or body frame {name!r} in model {model.name!r}")
 
     # -- geometry ---------------------------------------------------------------------------
+    def _placements(self, state: KinematicState) -> None:
+        """Copy the world placement (4x4) of every frame used into ``_hom``."""
+        hom = self._hom
+        for k, f in enumerate(self._fids):
+            hom[k] = state.frame_placement(f).homogeneous
+
     def _geometry(self, state: KinematicState) -> tuple[np.ndarray, ...]:
         """``(d, n, p, c)`` of every pair, vectorised: gaps (m,), unit normals, points and
         closest points on the segments, (m, 3) each (world, m)."""
-        pts = np.array(
-            [
-                state.frame_placement(f).act(o)
-                for f, o in zip(self._point_fid, self._point_offset, strict=True)
-            ]
-        )
-        seg = np.array(
-            [
-                [state.frame_placement(f).act(a), state.frame_placement(f).act(b)]
-                for f, (a, b) in zip(self._capsule_fid, self._seg, strict=True)
-            ]
-        )
-        p = pts[self._pi]
-        a, b = seg[self._cj, 0], seg[self._cj, 1]
+        self._placements(state)
+        hom = self._hom[self._local_slot]
+        world = (hom[:, :3, :3] @ self._local)[:, :, 0] + hom[:, :3, 3]
+        p, a, b = world[self._row_p], world[self._row_a], world[self._row_b]
         ab = b - a
-        denom = np.einsum("ij,ij->i", ab, ab)
-        t = np.einsum("ij,ij->i", p - a, ab) / np.where(denom > 0, denom, 1.0)
-        c = a + np.clip(t, 0.0, 1.0)[:, None] * ab
+        denom = (ab * ab).sum(axis=1)
+        t = ((p - a) * ab).sum(axis=1) / np.where(denom > 0, denom, 1.0)
+        np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)  # np.clip is slow on small arrays
+        c = a + t[:, None] * ab
         delta = p - c
-        dist = np.linalg.norm(delta, axis=1)
+        dist = np.sqrt((delta * delta).sum(axis=1))
         # A point exactly on the axis has no normal; any unit vector is a valid subgradient.
         on_axis = dist <= 1e-12
-        n = np.where(
-            on_axis[:, None], [0.0, 0.0, 1.0], delta / np.where(on_axis, 1.0, dist)[:, None]
-        )
+        if on_axis.any():
+            delta[on_axis] = (0.0, 0.0, 1.0)
+            n = delta / np.where(on_axis, 1.0, dist)[:, None]
+        else:
+            n = delta / dist[:, None]
         d = dist - self._radii
         return d, n, p, c
 
@@ -185,19 +212,21 @@ class SelfCollisionConstraint(Constraint):
         p: np.ndarray,
         c: np.ndarray,
     ) -> np.ndarray:
-        """(k, nv) ``n^T (J_p - J_c)`` of pairs ``rows`` (``n``, ``p``, ``c``: (k, 3))."""
-        fps = [self._point_fid[self._pi[r]] for r in rows]
-        fcs = [self._capsule_fid[self._cj[r]] for r in rows]
-        cache = {f: state.frame_jacobian(f) for f in set(fps) | set(fcs)}
-        origin_p = np.array([state.frame_placement(f).translation for f in fps]).reshape(-1, 3)
-        origin_c = np.array([state.frame_placement(f).translation for f in fcs]).reshape(-1, 3)
-        # x on frame F: v_x = v_F + w_F x (x - o_F), so n.v_x = [n; (x - o_F) x n] . [v_F; w_F]
-        wp = np.hstack([n, np.cross(p - origin_p, n)])
-        wc = np.hstack([n, np.cross(c - origin_c, n)])
-        out = np.empty((len(rows), state.model.nv))
-        for k in range(len(rows)):
-            out[k] = wp[k] @ cache[fps[k]] - wc[k] @ cache[fcs[k]]
-        return out
+        """(k, nv) ``n^T (J_p - J_c)`` of pairs ``rows`` (``n``, ``p``, ``c``: (k, 3), world)."""
+        k = len(rows)
+        # With the WORLD joint Jacobian J (columns [v_O; w]), a point x on frame F moves at
+        # v_O + w x x over F's support, so n.v_x = [n; x x n] . J v there. Rows 0..k-1 are the
+        # points, k..2k-1 the closest points on the capsules.
+        x = np.concatenate([p, c])
+        nn = np.concatenate([n, n])
+        w = np.empty((2 * k, 6))
+        w[:, :3] = nn
+        w[:, 3] = x[:, 1] * nn[:, 2] - x[:, 2] * nn[:, 1]
+        w[:, 4] = x[:, 2] * nn[:, 0] - x[:, 0] * nn[:, 2]
+        w[:, 5] = x[:, 0] * nn[:, 1] - x[:, 1] * nn[:, 0]
+        rates = w @ state.joint_jacobians_world
+        rates *= self._support[np.concatenate([self._pair_pslot[rows], self._pair_cslot[rows]])]
+        return rates[:k] - rates[k:]
 
     def gradient(self, state: KinematicState, row: int) -> np.ndarray:
         """(nv,) ``d d / d v`` of pair ``row``: ``n^T (J_p - J_c)``."""

@@ -63,6 +63,17 @@ class KinematicState:
         """(6, nv) ``LOCAL_WORLD_ALIGNED`` Jacobian of a frame: rows linear (m/s) then angular."""
         return pin.getFrameJacobian(self.model, self.data, frame_id, _LWA)
 
+    @property
+    def joint_jacobians_world(self) -> np.ndarray:
+        """(6, nv) every joint's motion axis in the ``WORLD`` frame (do not modify).
+
+        Column ``j`` is the spatial velocity ``[v_O; w]`` (``v_O``: velocity of the point at
+        the world origin) that unit velocity ``j`` gives the bodies it moves. A frame's
+        ``WORLD`` Jacobian is this with the columns outside its joint's support zeroed; a
+        point ``x`` on it moves at ``v_O + w x x``.
+        """
+        return self.data.J
+
     def _update_com(self) -> None:
         # jacobianCenterOfMass also stores the CoM in data.com[0].
         self._com_jacobian = pin.jacobianCenterOfMass(self.model, self.data, self.q, False)
