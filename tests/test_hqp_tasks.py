@@ -228,6 +228,28 @@ def test_polygon_halfspaces_contain_their_hull_and_shrink_by_the_margin():
     assert polygon.signed_distance_m(np.array([0.3, 0.05])) == pytest.approx(-0.1)
 
 
+def test_polygon_set_again_from_the_same_vertices_keeps_its_halfspaces():
+    square = np.array([[0.0, 0.0], [0.2, 0.0], [0.2, 0.1], [0.0, 0.1]])
+    polygon = ComPolygonConstraint()
+    polygon.set_vertices(square, margin_m=0.01)
+    a, b = polygon.halfspaces
+    polygon.set_vertices(square.copy(), margin_m=0.01)  # a double-support tick: same support
+    np.testing.assert_array_equal(polygon.halfspaces[1], b)
+    polygon.set_vertices(square, margin_m=0.02)  # a new margin is a new polygon
+    np.testing.assert_allclose(polygon.halfspaces[1], b - 0.01)
+    polygon.set_vertices(square + [0.05, 0.0], margin_m=0.02)  # so are new points
+    assert polygon.signed_distance_m(np.array([0.15, 0.05])) == pytest.approx(0.03)
+    # Half-spaces set directly replace the vertices' polygon; setting those vertices again
+    # brings it back.
+    polygon.set_halfspaces(np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]]), np.ones(3))
+    polygon.set_vertices(square, margin_m=0.01)
+    np.testing.assert_array_equal(polygon.halfspaces[0], a)
+    np.testing.assert_array_equal(polygon.halfspaces[1], b)
+    with pytest.raises(InvalidTargetError, match="finite"):
+        polygon.set_vertices(np.where(square == 0.2, np.nan, square), margin_m=0.01)
+    np.testing.assert_array_equal(polygon.halfspaces[1], b)  # the old polygon is kept
+
+
 @pytest.mark.parametrize(
     "bad",
     [np.array([0.0, np.nan, 0.0]), np.array([np.inf, 0.0, 0.0]), np.zeros(2)],

@@ -91,6 +91,8 @@ class ComPolygonConstraint(Constraint):
         self._a = np.zeros((max_halfspaces, 2))
         self._b = np.full(max_halfspaces, np.inf)
         self._k = 0
+        # (vertices, margin) of the polygon set by set_vertices, None after set_halfspaces.
+        self._from_vertices: tuple[np.ndarray, float] | None = None
 
     @property
     def halfspaces(self) -> tuple[np.ndarray, np.ndarray]:
@@ -115,10 +117,24 @@ class ComPolygonConstraint(Constraint):
         self._a[:k], self._b[:k] = a, b
         self._a[k:], self._b[k:] = 0.0, np.inf
         self._k = k
+        self._from_vertices = None
 
     def set_vertices(self, vertices_xy: np.ndarray, margin_m: float = 0.0) -> None:
-        """Set the polygon as the hull of (n, 2) world points, shrunk by ``margin_m``."""
+        """Set the polygon as the hull of (n, 2) world points, shrunk by ``margin_m``.
+
+        The same points and margin as last time (e.g. every tick of a double support) keep the
+        half-spaces already computed.
+        """
+        last = self._from_vertices
+        if (
+            last is not None
+            and last[1] == margin_m
+            and np.shape(vertices_xy) == last[0].shape
+            and np.array_equal(vertices_xy, last[0])
+        ):
+            return
         self.set_halfspaces(*halfspaces_from_vertices(vertices_xy, margin_m))
+        self._from_vertices = (np.array(vertices_xy, dtype=float), float(margin_m))
 
     def signed_distance_m(self, com_xy_world_m: np.ndarray) -> float:
         """Smallest distance of a point to the polygon's edges, positive inside, m."""

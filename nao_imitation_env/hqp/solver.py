@@ -348,18 +348,15 @@ class HierarchicalQP:
     ) -> tuple[np.ndarray | None, int]:
         """The level's QP over ``x = [z; s]`` (see the module docstring) and piqp's iteration
         count; None if neither piqp set-up gave a usable answer."""
-        if con is not None:  # padding rows (no bound at all) get no slack variable
-            bounded = np.isfinite(lower) | np.isfinite(upper)
-            if not bounded.all():
-                con, lower, upper = con[bounded], lower[bounded], upper[bounded]
-                slack_w = slack_w[bounded]
+        # con holds only rows with a finite bound (_solve_level leaves the others out).
         n_z, n_s = basis.shape[1], (0 if con is None else con.shape[0])
         n_x = n_z + n_s
         p_mat = np.zeros((n_x, n_x), order="F")
         p_mat[:n_z, :n_z] = a_mat.T @ a_mat
-        p_mat[np.arange(n_x), np.arange(n_x)] += self._eps[k]
+        diag = p_mat.T.reshape(-1)[:: n_x + 1]  # a view: p_mat.T is C-contiguous
+        diag += self._eps[k]
         if n_s:
-            p_mat[np.arange(n_z, n_x), np.arange(n_z, n_x)] += slack_w**2
+            diag[n_z:] += slack_w**2
         c_vec = np.zeros(n_x)
         c_vec[:n_z] = -a_mat.T @ target
         n, nb = self._n_inh, len(self._box_idx)
@@ -368,19 +365,24 @@ class HierarchicalQP:
         h_u = np.empty(nb + n + n_s)
         vb = v[self._box_idx]
         g_mat[:nb, :n_z] = basis[self._box_idx]
-        h_l[:nb], h_u[:nb] = self.box_lower - vb, self.box_upper - vb
+        np.subtract(self.box_lower, vb, out=h_l[:nb])
+        np.subtract(self.box_upper, vb, out=h_u[:nb])
         if n:
             inh = self._inh_con[:n]
             g_mat[nb : nb + n, :n_z] = inh @ basis
             cv = inh @ v
-            h_l[nb : nb + n] = self._inh_lower[:n] - cv
-            h_u[nb : nb + n] = self._inh_upper[:n] - cv
+            np.subtract(self._inh_lower[:n], cv, out=h_l[nb : nb + n])
+            np.subtract(self._inh_upper[:n], cv, out=h_u[nb : nb + n])
+        x0 = np.zeros(n_x)
         if n_s:
             rows = slice(nb + n, nb + n + n_s)
             g_mat[rows, :n_z] = con @ basis
-            g_mat[rows, n_z:] = -np.eye(n_s)
+            np.fill_diagonal(g_mat[rows, n_z:], -1.0)  # writes through the view
             cv = con @ v
-            h_l[rows], h_u[rows] = lower - cv, upper - cv
+            np.subtract(lower, cv, out=h_l[rows])
+            np.subtract(upper, cv, out=h_u[rows])
+            # z = 0 with the slacks at the current violation is feasible (see below).
+            x0[n_z:] = cv - np.minimum(np.maximum(cv, lower), upper)
         # z = 0 meets the inherited rows (v did, within tolerance): make that exact, so rounding
         # cannot make the QP infeasible, and drop rows that no longer depend on z at all.
         fixed = slice(0, nb + n)
@@ -391,13 +393,8 @@ class HierarchicalQP:
         keep &= np.isfinite(h_l) | np.isfinite(h_u)
         if not keep.all():
             g_mat, h_l, h_u = np.asfortranarray(g_mat[keep]), h_l[keep], h_u[keep]
-        # z = 0 with the slacks at the current violation is feasible: a usable answer must be
-        # feasible and no worse than it (piqp can stall, or claim infeasibility, on degenerate
-        # levels whose optimum sits at a vertex near z = 0).
-        x0 = np.zeros(n_x)
-        if n_s:
-            cv = con @ v
-            x0[n_z:] = cv - np.clip(cv, lower, upper)
+        # A usable answer must be feasible and no worse than x0 (piqp can stall, or claim
+        # infeasibility, on degenerate levels whose optimum sits at a vertex near z = 0).
         f0 = 0.5 * x0 @ p_mat @ x0 + c_vec @ x0
         iterations = 0
         for qp in (self._qps[k], self._retry_qps[k]):
