@@ -124,20 +124,25 @@ class SelfCollisionConstraint(Constraint):
         slot = {f: k for k, f in enumerate(self._fids)}
         self._point_slot = np.array([slot[f] for f in point_fid])
         self._capsule_slot = np.array([slot[f] for f in capsule_fid])
-        # Local coordinates of every point, then every capsule's start and end, with the slot
-        # of their frame: one batched transform gives all of them in the world.
+        # Homogeneous local coordinates (4, n_l) of every point, then every capsule's start and
+        # end. With the frames' [R | o] rows stacked into H (3 n_f, 4), H @ local holds every
+        # local point in every frame; entry (3 slot + i, l) is coordinate i of l in its own.
         n_p, n_k = len(self.points), len(self.capsules)
-        self._local = np.array(
+        local = np.array(
             [pt.offset_m for pt in self.points]
             + [c.start_m for c in self.capsules]
             + [c.end_m for c in self.capsules],
             dtype=float,
-        )[:, :, None]
-        self._local_slot = np.concatenate(
-            [self._point_slot, self._capsule_slot, self._capsule_slot]
         )
+        self._local = np.vstack([local.T, np.ones(len(local))])
+        local_slot = np.concatenate([self._point_slot, self._capsule_slot, self._capsule_slot])
+        n_l = len(local)
+
+        def flat(rows: np.ndarray) -> np.ndarray:  # (m, 3) flat indices into H @ local
+            return (3 * local_slot[rows, None] + np.arange(3)) * n_l + rows[:, None]
+
         n_f = len(self._fids)
-        self._hom = np.empty((n_f, 4, 4))
+        self._hom = np.empty((n_f, 3, 4))
         # (n_f, nv) 1 where velocity j moves frame k (its joint's support), else 0.
         self._support = np.zeros((n_f, model.nv))
         for k, f in enumerate(self._fids):
@@ -151,10 +156,10 @@ class SelfCollisionConstraint(Constraint):
         self._d = np.full(self.n_rows, np.inf)
         self._pi = np.array([i for i, _ in self.pairs])
         self._cj = np.array([j for _, j in self.pairs])
-        # Rows of the world-points table: each pair's point, capsule start and capsule end.
-        self._row_p = self._pi
-        self._row_a = n_p + self._cj
-        self._row_b = n_p + n_k + self._cj
+        # Each pair's point, capsule start and capsule end in the flattened H @ local.
+        self._flat_p = flat(self._pi)
+        self._flat_a = flat(n_p + self._cj)
+        self._flat_b = flat(n_p + n_k + self._cj)
         # Frame slot of each pair's point and capsule.
         self._pair_pslot = self._point_slot[self._pi]
         self._pair_cslot = self._capsule_slot[self._cj]
@@ -171,18 +176,17 @@ class SelfCollisionConstraint(Constraint):
 
     # -- geometry ---------------------------------------------------------------------------
     def _placements(self, state: KinematicState) -> None:
-        """Copy the world placement (4x4) of every frame used into ``_hom``."""
+        """Copy the top rows ``[R | o]`` (3x4) of every frame's world placement into ``_hom``."""
         hom = self._hom
         for k, f in enumerate(self._fids):
-            hom[k] = state.frame_placement(f).homogeneous
+            hom[k] = state.frame_placement(f).homogeneous[:3]
 
     def _geometry(self, state: KinematicState) -> tuple[np.ndarray, ...]:
         """``(d, n, p, c)`` of every pair, vectorised: gaps (m,), unit normals, points and
         closest points on the segments, (m, 3) each (world, m)."""
         self._placements(state)
-        hom = self._hom[self._local_slot]
-        world = (hom[:, :3, :3] @ self._local)[:, :, 0] + hom[:, :3, 3]
-        p, a, b = world[self._row_p], world[self._row_a], world[self._row_b]
+        world = (self._hom.reshape(-1, 4) @ self._local).ravel()
+        p, a, b = world.take(self._flat_p), world.take(self._flat_a), world.take(self._flat_b)
         ab = b - a
         denom = (ab * ab).sum(axis=1)
         t = ((p - a) * ab).sum(axis=1) / np.where(denom > 0, denom, 1.0)
