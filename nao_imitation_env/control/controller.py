@@ -41,23 +41,22 @@ from nao_imitation_env.balance.filter import BalanceFilter, BalanceFilterConfig,
 from nao_imitation_env.balance.phase import SupportPhase
 from nao_imitation_env.balance.planar import support_frame_pose, transform_points
 from nao_imitation_env.balance.support_polygon import SupportPolygon
+from nao_imitation_env.control.contact import Contact
+from nao_imitation_env.control.cop import FsrCop
+from nao_imitation_env.control.engagement import EngagePose, engagement_weight
+from nao_imitation_env.control.geometry import flat_on_floor, tilt_rad
+from nao_imitation_env.control.nao_stack import build_nao_stack
 from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
 from nao_imitation_env.control.state import JointCommand, RobotState
-from nao_imitation_env.hqp import HierarchicalQP, SolveResult, build_imitation_stack
+from nao_imitation_env.hqp import HierarchicalQP, SolveResult
 from nao_imitation_env.hqp.joints import one_dof_joint_names
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.retarget import RetargetConfig, Retargeter, Targets
+from nao_imitation_env.retarget.geometry import rot_z
 from nao_imitation_env.robot import constants as nao
-from nao_imitation_env.robot.collision_shapes import nao_self_collision
 from nao_imitation_env.robot.model import NaoModel
 
-_PHASE_NAME = {
-    SupportPhase.DOUBLE: "double",
-    SupportPhase.LEFT: "left",
-    SupportPhase.RIGHT: "right",
-}
-_LEG_JOINTS = tuple(n for n in nao.JOINT_NAMES if "Hip" in n or "Knee" in n or "Ankle" in n)
-_FSR_ORDER = ("FL", "FR", "RL", "RR")
+__all__ = ["Controller", "ControllerConfig", "StepInfo", "tilt_rad"]
 
 
 @dataclass(frozen=True)
@@ -178,50 +177,6 @@ class StepInfo:
     step_ms: float
 
 
-def _planar(placement: pin.SE3) -> np.ndarray:
-    """(x_m, y_m, yaw_rad) of an SE3 placement on the floor plane."""
-    r = placement.rotation
-    return np.array(
-        [placement.translation[0], placement.translation[1], math.atan2(r[1, 0], r[0, 0])]
-    )
-
-
-def _flat(placement: pin.SE3) -> pin.SE3:
-    """The placement put flat on the floor: z = 0, roll = pitch = 0, same x, y and yaw."""
-    x, y, yaw = _planar(placement)
-    return pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, yaw), np.array([x, y, 0.0]))
-
-
-def _rot_z(yaw_rad: float) -> np.ndarray:
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _slerp(r0: np.ndarray, r1: np.ndarray, alpha: float) -> np.ndarray:
-    """Rotation a fraction ``alpha`` of the way from ``r0`` to ``r1`` (geodesic)."""
-    return r0 @ pin.exp3(alpha * pin.log3(r0.T @ r1))
-
-
-@dataclass(frozen=True)
-class _EngageStart:
-    """The targets of the pose held at :meth:`Controller.reset`, where the engagement ramp
-    starts (world frame; ``q_tracked_rad`` in the joint task's order)."""
-
-    hands_world_m: np.ndarray
-    base_z_m: float
-    base_rotation: np.ndarray
-    head_rotation: np.ndarray
-    q_tracked_rad: np.ndarray
-
-
-def tilt_rad(quat_wxyz: np.ndarray) -> float:
-    """Angle between a body's z axis and the world's vertical, rad."""
-    w, x, y, z = (float(v) for v in quat_wxyz)
-    zz = 1.0 - 2.0 * (x * x + y * y)  # (R e_z) . e_z
-    norm = w * w + x * x + y * y + z * z
-    return math.acos(max(-1.0, min(1.0, zz / norm if norm > 0 else 1.0)))
-
-
 class Controller:
     """Human frame and robot state in, safe joint command out (see the module docstring).
 
@@ -239,35 +194,22 @@ class Controller:
         model = nao_model.pin_model
         self._model = model
         self._data = model.createData()
-        self.stack = build_imitation_stack(
-            model,
-            left_foot=nao.SOLE_SITES["left"],
-            right_foot=nao.SOLE_SITES["right"],
-            left_hand=nao.HAND_SITES["left"],
-            right_hand=nao.HAND_SITES["right"],
-            head="Head",
-            base="torso",
-            leg_joints=_LEG_JOINTS,
-            coupled_joints=nao.HIP_YAW_PITCH_PAIR,
-            velocity_limits_rad_s={
-                name: v * (self.config.leg_velocity_scale if name in _LEG_JOINTS else 1.0)
-                for name, v in zip(nao.JOINT_NAMES, nao.V_MAX_RAD_S, strict=True)
-            },
-            velocity_scale=self.config.safety.velocity_scale,
+        self.stack = build_nao_stack(
+            nao_model,
             position_margin_rad=self.config.safety.position_margin_rad,
-            self_collision=nao_self_collision(nao_model) if self.config.self_collision else None,
+            velocity_scale=self.config.safety.velocity_scale,
+            leg_velocity_scale=self.config.leg_velocity_scale,
+            knee_min_rad=self.config.knee_min_rad,
+            self_collision=self.config.self_collision,
         )
-        limit = self.stack.position_limit
-        for knee in ("LKneePitch", "RKneePitch"):
-            i = limit.joints.index(knee)
-            limit.q_min[i] = max(limit.q_min[i], self.config.knee_min_rad)
         self.solver = HierarchicalQP(model, self.stack.levels, self.dt_s)
         # JOINT_NAMES order -> the joint task's order (pinocchio's).
         tracked = one_dof_joint_names(model)
         self._to_tracked = np.array([nao.JOINT_NAMES.index(n) for n in tracked])
         self._sole_ids = [nao_model.pin_frame_id(s) for s in nao.SOLE_SITES.values()]
         self._hand_ids = [nao_model.pin_frame_id(s) for s in nao.HAND_SITES.values()]
-        self._fsr_xy = self._fsr_positions_in_sole()
+        self.contact = Contact(self.stack, self._sole_ids, self.config.lift_margin_m)
+        self._cop = FsrCop(nao_model, self.config.min_foot_force_n)
         # Hip-pitch joints and the hip-ankle distance with the knee at knee_reach_rad.
         self._hip_ids = [model.getJointId(f"{s}HipPitch") for s in "LR"]
         a, b = nao.THIGH_LENGTH_M, nao.TIBIA_LENGTH_M
@@ -279,19 +221,6 @@ class Controller:
         self.retargeter = Retargeter(config=self.config.retarget)
         self.last: StepInfo | None = None
         self._q: np.ndarray | None = None
-
-    # -- set-up ----------------------------------------------------------------------------------
-    def _fsr_positions_in_sole(self) -> np.ndarray:
-        """(2, 4, 2) FSR xy in each sole frame (left, right; FL, FR, RL, RR)."""
-        out = np.zeros((2, 4, 2))
-        q = self.nao.stand_q()
-        pin.framesForwardKinematics(self._model, self._data, q)
-        for k, side in enumerate("LR"):
-            sole = self._data.oMf[self._sole_ids[k]]
-            for i, corner in enumerate(_FSR_ORDER):
-                fid = self.nao.pin_frame_id(f"{side}Fsr{corner}")
-                out[k, i] = (sole.actInv(self._data.oMf[fid])).translation[:2]
-        return out
 
     def reset(self, state: RobotState, last_command_rad: np.ndarray | None = None) -> None:
         """Start from the measured joint angles, the soles put flat on the floor.
@@ -319,11 +248,7 @@ class Controller:
         q[:7] = pin.SE3ToXYZQUAT(base)
         pin.framesForwardKinematics(self._model, self._data, q)
         self._q = q
-        self._soles_world = [_flat(self._data.oMf[i]) for i in self._sole_ids]
-        self._contact = SupportPhase.DOUBLE
-        self.stack.set_support("double")
-        self.stack.left_foot_fixed.set_target(self._soles_world[0])
-        self.stack.right_foot_fixed.set_target(self._soles_world[1])
+        self.contact.reset([flat_on_floor(self._data.oMf[i]) for i in self._sole_ids])
         self.stack.posture.set_target(self.nao.stand_q())
         self.solver.state.update(q)
         self.stack.base_height.set_target_from_state(self.solver.state)
@@ -335,14 +260,8 @@ class Controller:
         self.stack.joints.set_target(q[self.nao.pin_q_idx][self._to_tracked])
         self.balance.reset(self.solver.state.com_world_m[:2].copy())
         # Where the engagement ramp starts: the targets of the pose held now.
-        self._engage_from = _EngageStart(
-            hands_world_m=np.array(
-                [self.stack.left_hand.target.translation, self.stack.right_hand.target.translation]
-            ),
-            base_z_m=float(self.stack.base_height.target.translation[2]),
-            base_rotation=self.stack.base_orientation.target.rotation.copy(),
-            head_rotation=self.stack.head_orientation.target.rotation.copy(),
-            q_tracked_rad=q[self.nao.pin_q_idx][self._to_tracked].copy(),
+        self._engage_from = EngagePose.from_stack(
+            self.stack, q[self.nao.pin_q_idx][self._to_tracked]
         )
         self._engage_ticks = 0
         self.retargeter = Retargeter(config=self.config.retarget)
@@ -383,10 +302,14 @@ class Controller:
             self._tipping = True
 
         support_phase = targets.support_phase if targets is not None else SupportPhase.DOUBLE
-        support_pose = support_frame_pose(support_phase, *self._sole_poses())
-        self._update_contact(targets)
-        polygon = SupportPolygon.from_feet(self._contact, *self._sole_poses(), frame="world")
-        cop = self._measured_cop(state)
+        support_pose = support_frame_pose(support_phase, *self.contact.sole_poses())
+        self.contact.update(
+            support_phase, self.solver.state, self._q, self.balance.com_m, self.balance.dcm_m
+        )
+        polygon = SupportPolygon.from_feet(
+            self.contact.phase, *self.contact.sole_poses(), frame="world"
+        )
+        cop = self._cop.measure(state, self.contact.soles_world)
 
         balance_out = None
         hqp = None
@@ -425,60 +348,6 @@ class Controller:
         self._targets = targets
         return bool(targets.valid)
 
-    def _sole_poses(self) -> tuple[np.ndarray, np.ndarray]:
-        return _planar(self._soles_world[0]), _planar(self._soles_world[1])
-
-    def _update_contact(self, targets: Targets | None) -> None:
-        """Follow the targets' phase: lift a foot only with the CoM and DCM over the other one;
-        put it down (flat, where it is) as soon as the targets return to double support."""
-        wanted = targets.support_phase if targets is not None else SupportPhase.DOUBLE
-        if wanted == self._contact:
-            return
-        if wanted == SupportPhase.DOUBLE or self._contact != SupportPhase.DOUBLE:
-            # Landing (or a direct swap): the swing foot becomes a support foot where it is.
-            self.solver.state.update(self._q)
-            for k in range(2):
-                if not self._is_stance(k, self._contact):
-                    self._soles_world[k] = _flat(
-                        self.solver.state.frame_placement(self._sole_ids[k])
-                    )
-            self._set_contact(SupportPhase.DOUBLE)
-            if wanted == SupportPhase.DOUBLE:
-                return
-        stance = SupportPolygon.from_feet(wanted, *self._sole_poses(), frame="world")
-        inner = stance.shrink(self.config.lift_margin_m)
-        com = self.balance.com_m
-        dcm = self.balance.dcm_m
-        if com is not None and inner.contains(com) and inner.contains(dcm):
-            self._set_contact(wanted)
-
-    @staticmethod
-    def _is_stance(k: int, phase: SupportPhase) -> bool:
-        return phase == SupportPhase.DOUBLE or (phase == SupportPhase.LEFT) == (k == 0)
-
-    def _set_contact(self, phase: SupportPhase) -> None:
-        self._contact = phase
-        self.stack.set_support(_PHASE_NAME[phase])
-        self.stack.left_foot_fixed.set_target(self._soles_world[0])
-        self.stack.right_foot_fixed.set_target(self._soles_world[1])
-
-    def _measured_cop(self, state: RobotState) -> np.ndarray | None:
-        """Centre of pressure (world xy) from the FSRs, placed in the planned sole frames."""
-        forces = (np.asarray(state.fsr_left_n, float), np.asarray(state.fsr_right_n, float))
-        total = 0.0
-        moment = np.zeros(2)
-        for k in range(2):
-            f = np.where(np.isfinite(forces[k]), np.maximum(forces[k], 0.0), 0.0)
-            fk = float(f.sum())
-            if fk < self.config.min_foot_force_n:
-                continue
-            local = f @ self._fsr_xy[k] / fk
-            moment += fk * transform_points(_planar(self._soles_world[k]), local)
-            total += fk
-        if total < self.config.min_foot_force_n:
-            return None
-        return moment / total
-
     def _balance(
         self,
         targets: Targets,
@@ -488,11 +357,11 @@ class Controller:
         residual_com_m: np.ndarray | None,
         preview: Sequence[Targets] | None = None,
     ) -> BalanceOutput:
-        rot = _rot_z(float(support_pose[2]))[:2, :2]
+        rot = rot_z(float(support_pose[2]))[:2, :2]
         reference = transform_points(support_pose, targets.com_ref_support_m)
         window = None
         if preview:
-            soles = self._sole_poses()
+            soles = self.contact.sole_poses()
             window = np.array(
                 [
                     transform_points(
@@ -512,13 +381,14 @@ class Controller:
                 window = window + self._cop_correction
         residual = None if residual_com_m is None else rot @ np.asarray(residual_com_m, float)
         target_polygon = None
-        if self._contact == SupportPhase.DOUBLE and targets.support_phase != SupportPhase.DOUBLE:
+        lifting = targets.support_phase != SupportPhase.DOUBLE
+        if self.contact.phase == SupportPhase.DOUBLE and lifting:
             target_polygon = SupportPolygon.from_feet(
-                targets.support_phase, *self._sole_poses(), frame="world"
+                targets.support_phase, *self.contact.sole_poses(), frame="world"
             )
         elif targets.com_target_phase is not None:
             target_polygon = SupportPolygon.from_feet(
-                targets.com_target_phase, *self._sole_poses(), frame="world"
+                targets.com_target_phase, *self.contact.sole_poses(), frame="world"
             )
         return self.balance.step(
             reference,
@@ -538,41 +408,40 @@ class Controller:
     ) -> None:
         stack = self.stack
         yaw = float(support_pose[2])
-        rz = _rot_z(yaw)
+        rz = rot_z(yaw)
         origin = np.array([support_pose[0], support_pose[1], 0.0])
         stack.com.set_target(balance_out.com_next_m)
         stack.com_polygon.set_vertices(polygon.shrink(self.config.com_margin_m).vertices_m)
         hands_world = targets.hands_support_m @ rz.T + origin
-        alpha = self._engagement()
-        start = self._engage_from
-        if alpha < 1.0:
-            hands_world = start.hands_world_m + alpha * (hands_world - start.hands_world_m)
-        stack.left_hand.set_target_position(hands_world[0])
-        stack.right_hand.set_target_position(hands_world[1])
         # The target is the torso origin's height when upright; the legs only set the hip
         # centre's, HIP_OFFSET_Z_M below it, so a pitched or rolled torso lowers the origin.
         base_rotation = rz @ targets.base_rotation_support
         tilt_cos = float(base_rotation[2, 2])
         base_z = targets.base_height_m - nao.HIP_OFFSET_Z_M * (1.0 - tilt_cos)
         base_z = self._reachable_base_height_m(base_z, balance_out.com_next_m, rz[:2, 1])
-        head_rotation = rz @ targets.head_rotation_support
-        q_joints = targets.q_human_rad[self._to_tracked]
+        pose = EngagePose(
+            hands_world_m=hands_world,
+            base_z_m=base_z,
+            base_rotation=base_rotation,
+            head_rotation=rz @ targets.head_rotation_support,
+            q_tracked_rad=targets.q_human_rad[self._to_tracked],
+        )
+        alpha = engagement_weight(self._engage_ticks, self.dt_s, self.config.engage_s)
         if alpha < 1.0:
-            base_z = start.base_z_m + alpha * (base_z - start.base_z_m)
-            base_rotation = _slerp(start.base_rotation, base_rotation, alpha)
-            head_rotation = _slerp(start.head_rotation, head_rotation, alpha)
-            q_joints = start.q_tracked_rad + alpha * (q_joints - start.q_tracked_rad)
-        stack.base_height.set_target_position(np.array([0.0, 0.0, base_z]))
-        stack.base_orientation.set_target_rotation(base_rotation)
-        stack.head_orientation.set_target_rotation(head_rotation)
-        stack.joints.set_target(q_joints)
+            pose = self._engage_from.blend_toward(pose, alpha)
+        stack.left_hand.set_target_position(pose.hands_world_m[0])
+        stack.right_hand.set_target_position(pose.hands_world_m[1])
+        stack.base_height.set_target_position(np.array([0.0, 0.0, pose.base_z_m]))
+        stack.base_orientation.set_target_rotation(pose.base_rotation)
+        stack.head_orientation.set_target_rotation(pose.head_rotation)
+        stack.joints.set_target(pose.q_tracked_rad)
         if (
-            self._contact != SupportPhase.DOUBLE
+            self.contact.phase != SupportPhase.DOUBLE
             and targets.swing_foot_position_support_m is not None
         ):
             swing = (
                 stack.right_foot_swing
-                if self._contact == SupportPhase.LEFT
+                if self.contact.phase == SupportPhase.LEFT
                 else stack.left_foot_swing
             )
             swing.set_target(
@@ -597,14 +466,6 @@ class Controller:
         axis /= np.linalg.norm(axis)
         return pin.exp3(-excess * axis) @ rotation
 
-    def _engagement(self) -> float:
-        """Weight of the retargeted targets in the engagement ramp: the smoothstep
-        ``3 u^2 - 2 u^3`` of ``u = min(1, ticks dt / engage_s)`` (zero speed at both ends)."""
-        if self.config.engage_s <= 0.0:
-            return 1.0
-        u = min(1.0, self._engage_ticks * self.dt_s / self.config.engage_s)
-        return u * u * (3.0 - 2.0 * u)
-
     def _reachable_base_height_m(
         self, base_z_m: float, com_world_m: np.ndarray, support_y_axis: np.ndarray
     ) -> float:
@@ -626,8 +487,8 @@ class Controller:
         com_plan = state.com_world_m[:2]
         reach2 = self._leg_reach_m**2
         lowest = math.inf
-        for k, sole in enumerate(self._soles_world):
-            if not self._is_stance(k, self._contact):
+        for k, sole in enumerate(self.contact.soles_world):
+            if not self.contact.is_stance(k):
                 continue
             sideways = float(
                 (state.data.oMi[self._hip_ids[k]].translation[:2] - com_plan) @ support_y_axis
@@ -659,14 +520,14 @@ class Controller:
         hands_plan = np.array([st.frame_placement(i).translation for i in self._hand_ids])
         com_plan = st.com_world_m.copy()
         if targets is not None:
-            rz = _rot_z(float(support_pose[2]))
+            rz = rot_z(float(support_pose[2]))
             origin = np.array([support_pose[0], support_pose[1], 0.0])
             hands_target = targets.hands_support_m @ rz.T + origin
             hands_support = targets.hands_support_m.copy()
             q_human = targets.q_human_rad.copy()
             swing = None
             if (
-                self._contact != SupportPhase.DOUBLE
+                self.contact.phase != SupportPhase.DOUBLE
                 and targets.swing_foot_position_support_m is not None
             ):
                 swing = rz @ targets.swing_foot_position_support_m + origin
@@ -681,7 +542,7 @@ class Controller:
             time_s=float(state.time_s),
             targets=targets,
             new_frame=new_frame,
-            support_phase=self._contact,
+            support_phase=self.contact.phase,
             support_pose_world=support_pose,
             polygon_world=polygon,
             com_ref_world_m=com_ref,

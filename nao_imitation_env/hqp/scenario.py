@@ -57,27 +57,17 @@ class StackSetup:
 
 def nao_setup(position_margin_rad: float = 0.02) -> StackSetup:
     """NAO V5 in its ``stand`` keyframe, with its velocity limits and the HipYawPitch coupling."""
+    # Imported here: the control package builds on this one.
+    from nao_imitation_env.control.nao_stack import build_nao_stack
     from nao_imitation_env.robot import NaoModel
     from nao_imitation_env.robot import constants as nao
 
     robot = NaoModel.load()
-    model = robot.pin_model
-    stack = build_imitation_stack(
-        model,
-        left_foot=nao.SOLE_SITES["left"],
-        right_foot=nao.SOLE_SITES["right"],
-        left_hand=nao.HAND_SITES["left"],
-        right_hand=nao.HAND_SITES["right"],
-        head="Head",
-        base="torso",
-        leg_joints=[n for n in nao.JOINT_NAMES if any(k in n for k in ("Hip", "Knee", "Ankle"))],
-        coupled_joints=nao.HIP_YAW_PITCH_PAIR,
-        tracked_joints=nao.JOINT_NAMES,
-        position_margin_rad=position_margin_rad,
-        velocity_limits_rad_s=dict(zip(nao.JOINT_NAMES, nao.V_MAX_RAD_S, strict=True)),
+    stack = build_nao_stack(
+        robot, tracked_joints=nao.JOINT_NAMES, position_margin_rad=position_margin_rad
     )
     q0 = robot.stand_q()
-    return StackSetup(model, stack, q0, nao.SOLE_X_M, nao.SOLE_Y_LEFT_M, float(q0[2]))
+    return StackSetup(robot.pin_model, stack, q0, nao.SOLE_X_M, nao.SOLE_Y_LEFT_M, float(q0[2]))
 
 
 def sample_humanoid_setup(position_margin_rad: float = 0.02) -> StackSetup:
