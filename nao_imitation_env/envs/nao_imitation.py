@@ -16,8 +16,8 @@ within 0.5 to 3) and the simulator's seed (start offsets, pushes, sensor noise).
 ``options={"take": path, "speed": s}`` fixes the take or the speed (the other draws are made
 all the same, so they do not shift). The robot settles ``settle_s`` (0.5 s) on ``stand``, then
 engages on the take's first frame for ``preroll_s`` (1.5 s: the controller blends from the held
-pose to the retargeted one) before the take starts; neither is part of the episode. Everything is deterministic under
-``reset(seed=...)``.
+pose to the retargeted one) before the take starts; neither is part of the episode.
+Everything is deterministic under ``reset(seed=...)``.
 
 ## Action space
 ``Box(-1, 1, (2,), float32)``; values outside are clipped.
