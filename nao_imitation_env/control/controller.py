@@ -56,7 +56,33 @@ from nao_imitation_env.retarget.geometry import rot_z
 from nao_imitation_env.robot import constants as nao
 from nao_imitation_env.robot.model import NaoModel
 
-__all__ = ["Controller", "ControllerConfig", "StepInfo", "tilt_rad"]
+__all__ = [
+    "Controller",
+    "ControllerConfig",
+    "StepInfo",
+    "closed_loop_balance_config",
+    "tilt_rad",
+]
+
+
+def closed_loop_balance_config() -> BalanceFilterConfig:
+    """The balance filter's settings in the controller: the CoM follows its reference through
+    the critically damped law alone (``velocity_feedforward=False``; the rest as
+    :class:`~nao_imitation_env.balance.filter.BalanceFilterConfig`).
+
+    With the feedforward the planned CoM moved with the reference's own speed, so a take
+    played faster moved the planned CoM that much faster. The measured robot leans further than
+    its plan (the position servos yield under the upper body's weight: about 3 deg at the hips
+    with the torso pitched 25 deg) and carries on past the planned CoM when it stops: on
+    bending_down at 1.5x the real CoM ran 3.5 cm ahead of the plan, the heels lifted and the
+    robot tipped over its toes. Without it the law ``c_ddot = w_n^2 (r - c) - 2 w_n c_dot``
+    is a second-order low-pass of the reference (unit DC gain, no overshoot): a slow motion is
+    followed as before, a brief fast excursion is followed with a smaller, slower CoM motion
+    (on the 17 real takes the falls at 1.5x to 3x went from 7 to 1; the 1x hand errors moved by
+    at most 1.1 mm, bending_down's fell from 15.0 to 11.3 mm). ``tracking_frequency_rad_s`` 7
+    or 8 measured alike (1 fall, a different one).
+    """
+    return BalanceFilterConfig(velocity_feedforward=False)
 
 
 @dataclass(frozen=True)
@@ -65,7 +91,8 @@ class ControllerConfig:
 
     Attributes:
         control_rate_hz: ticks per second (50 as ALMotion; 100 as the DCM).
-        balance: the LIPM balance filter (margins, residual bound, CoM height).
+        balance: the LIPM balance filter (margins, residual bound, CoM height). The default
+            is :func:`closed_loop_balance_config`: no reference-velocity feedforward.
         safety: the safety layer (limit margin, velocity scale, stale reference).
         retarget: the retargeter (scaling, bounds, support phases).
         com_margin_m: the HQP keeps the CoM inside the support polygon shrunk by this.
@@ -103,7 +130,7 @@ class ControllerConfig:
     """
 
     control_rate_hz: float = 50.0
-    balance: BalanceFilterConfig = field(default_factory=BalanceFilterConfig)
+    balance: BalanceFilterConfig = field(default_factory=closed_loop_balance_config)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     retarget: RetargetConfig = field(default_factory=RetargetConfig)
     com_margin_m: float = 0.015
