@@ -20,11 +20,12 @@ Gymnasium environment and the real robot; it never knows which. Per tick, top to
    reference) and become the :class:`~nao_imitation_env.control.state.JointCommand`.
 
 Measurements (closing the loop): every tick the measured torso tilt (IMU) and centre of pressure
-(FSRs, in the planned sole frames) are compared with the plan. The CoP error shifts the balance
-filter's reference (``cop_feedback_gain``, bounded), and a tilt beyond ``tipping_tilt_rad``
-switches the controller to *tipping*: the human is ignored and the command holds the last safe
-pose, then returns to ``stand`` within the rate limits, so a tipping robot is noticed from the
-measurements, not from the plan.
+(FSRs, in the planned sole frames) are compared with the plan. The CoP error can shift the
+balance filter's reference (``cop_feedback_gain``, bounded; off by default: as an integrator
+without leak it wound up on a steady CoP offset and made fast arm swings fall), and a tilt
+beyond ``tipping_tilt_rad`` switches the controller to *tipping*: the human is ignored and the
+command holds the last safe pose, then returns to ``stand`` within the rate limits, so a tipping
+robot is noticed from the measurements, not from the plan.
 """
 
 from __future__ import annotations

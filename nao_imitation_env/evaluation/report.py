@@ -49,15 +49,11 @@ MEAN_METRICS: tuple[str, ...] = (
     "com_error_mm",
     "step_ms_median",
 )
-_NUMBER_OR_NULL = (
-    "fall_time_s",
-    "hand_error_mm",
-    "foot_error_mm",
-    "joint_rmse_deg",
-    "com_error_mm",
-    "zmp_margin_min_mm",
-    "step_ms_median",
-    "step_ms_p99",
+#: Episode metrics that are a number, or null when an episode had no data for them.
+_NUMBER_OR_NULL = tuple(
+    f
+    for f in EPISODE_FIELDS[EPISODE_FIELDS.index("fall_time_s") :]
+    if f not in ("duration_s", "limit_violations")
 )
 
 REPORT_JSON = "report.json"
