@@ -3,7 +3,7 @@
 from Cython.Build import cythonize
 from setuptools import Extension, setup
 
-KERNELS = ["nullspace", "active_set"]
+KERNELS = ["nullspace", "active_set", "level_qp"]
 
 setup(
     ext_modules=cythonize(

@@ -276,6 +276,29 @@ def test_active_set_levels_match_an_independent_lexicographic_solve(robot, seed,
         assert a == pytest.approx(b, rel=2e-3, abs=1e-5), (k, result.levels[k])
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_piqp_fallback_gives_the_active_set_optimum(seed, nao):
+    """With the active-set method switched off, every level that needs a QP is solved by piqp
+    (the fallback path): the same velocity, the same per-level residuals."""
+    rng = np.random.default_rng(seed)
+    q = random_q(nao, rng)
+    set_targets_from(nao, random_q(nao, rng, spread=0.6), q)
+    hand = nao.stack.left_hand
+    hand.set_target_position(hand.target.translation + rng.uniform(-0.5, 0.5, 3) * nao.size_m)
+    levels = nao.stack.levels
+    exact = HierarchicalQP(nao.model, levels, DT).solve(q)
+    fallback = HierarchicalQP(nao.model, levels, DT, active_set_max_iter=0).solve(q)
+    assert "active_set" in [d.method for d in exact.levels]
+    assert "qp" in [d.method for d in fallback.levels]
+    assert not fallback.degraded
+    # Equal to piqp's tolerance (the lowest levels are weakly damped: piqp's small errors
+    # there move v by up to ~1e-3 of its size).
+    assert np.linalg.norm(fallback.v - exact.v) <= 1e-3 * np.linalg.norm(exact.v)
+    for a, b in zip(fallback.levels, exact.levels, strict=True):
+        assert a.status == b.status, (a, b)
+        assert a.residual == pytest.approx(b.residual, rel=1e-4, abs=1e-6, nan_ok=True), (a, b)
+
+
 def test_strict_beats_weighted_on_a_conflict(sample):
     """Two levels want the same hand at different places: strict keeps the higher one exactly,
     one weighted QP gives some of it away."""

@@ -24,6 +24,9 @@ ctypedef void (*dgetrs_t)(char *trans, int *n, int *nrhs, double *a, int *lda, i
 ctypedef void (*dgemv_t)(char *trans, int *m, int *n, double *alpha, double *a, int *lda,
                          double *x, int *incx, double *beta, double *y,
                          int *incy) noexcept nogil
+ctypedef void (*dgemm_t)(char *transa, char *transb, int *m, int *n, int *k, double *alpha,
+                         double *a, int *lda, double *b, int *ldb, double *beta, double *c,
+                         int *ldc) noexcept nogil
 ctypedef void (*dsyrk_t)(char *uplo, char *trans, int *n, int *k, double *alpha, double *a,
                          int *lda, double *beta, double *c, int *ldc) noexcept nogil
 

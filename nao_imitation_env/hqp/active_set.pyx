@@ -91,24 +91,6 @@ cdef class ActiveSetSolution:
         )
 
 
-cdef struct Qp:
-    # The problem (borrowed): H (n, n) symmetric, G (m, n) row-major, bounds and d (m,).
-    int n, m
-    double *h
-    double *neg_g
-    double *rows
-    double *lower
-    double *upper
-    double *soft_inv
-    double g_max  # max |g|
-    # Work arrays for the working-set KKT system, sized for n + m unknowns.
-    double *kkt
-    double *lu
-    double *rhs
-    double *res
-    int *ipiv
-
-
 cdef double _max_abs(const double *x, int n) noexcept nogil:
     cdef double out = 0.0
     cdef int i
@@ -215,7 +197,7 @@ cdef int _try_guess(
             bound[i] = qp.upper[idx[i]] if sides[i] > 0 else qp.lower[idx[i]]
         if _kkt_solve(qp, idx, bound, w, z, lam, &soft) < 0:  # also for an infinite bound
             return -1
-        gemv(dgemv, b"T", n, m, qp.rows, n, z, r)  # r = G z
+        gemv(dgemv, b"T", n, m, <double *>qp.rows, n, z, r)  # r = G z
         if soft:
             for i in range(w):  # G z - s: the soft working rows' slack is d_i lam_i
                 r[idx[i]] -= qp.soft_inv[idx[i]] * lam[i]
@@ -332,8 +314,6 @@ def solve_active_set(
         guess_idx = np.ascontiguousarray(guess_idx)
         guess_sides = np.ascontiguousarray(guess_sides)
     cdef int n_guess = 0 if guess_idx is None else len(guess_idx)
-    cdef int w_max = m + n_guess + 1
-    cdef int size = n + w_max
     neg_g = np.ascontiguousarray(neg_g)
     cdef const double[:, ::1] hv = h_arr
     cdef const double[::1] gv = neg_g
@@ -344,29 +324,68 @@ def solve_active_set(
     cdef const int[::1] gi, gs
     cdef Qp qp
     qp.n, qp.m = n, m
-    qp.h = <double *>&hv[0, 0]
-    qp.neg_g = <double *>&gv[0]
-    qp.rows = <double *>&rv[0, 0] if m else NULL
-    qp.lower = <double *>&lov[0] if m else NULL
-    qp.upper = <double *>&upv[0] if m else NULL
-    qp.soft_inv = <double *>&dv[0] if m else NULL
+    qp.h = &hv[0, 0]
+    qp.neg_g = &gv[0]
+    qp.rows = &rv[0, 0] if m else NULL
+    qp.lower = &lov[0] if m else NULL
+    qp.upper = &upv[0] if m else NULL
+    qp.soft_inv = &dv[0] if m else NULL
+    cdef int *idx = <int *>malloc(2 * (m + n_guess + 1) * sizeof(int))
+    cdef double *z = <double *>malloc(n * sizeof(double))
+    cdef int *sides
+    cdef int i, w = n_guess, iterations = 0, found
+    if idx == NULL or z == NULL:
+        free(idx)
+        free(z)
+        raise MemoryError()
+    sides = idx + m + n_guess + 1
+    try:
+        if n_guess:
+            gi = guess_idx
+            gs = guess_sides
+            for i in range(n_guess):
+                idx[i] = gi[i]
+                sides[i] = gs[i]
+        found = active_set_core(
+            &qp, idx, sides, &w, guess_tries, max_iter, feas_tol, z, &iterations
+        )
+        return _solution(z, n, idx, sides, w, iterations) if found else None
+    finally:
+        free(idx)
+        free(z)
+
+
+cdef int active_set_core(
+    Qp *qp,
+    int *idx,
+    int *sides,
+    int *w_io,
+    int guess_tries,
+    int max_iter,
+    double feas_tol,
+    double *z,
+    int *iterations_out,
+) except -1:
+    cdef int n = qp.n, m = qp.m, n_guess = w_io[0]
+    cdef int w_max = m + n_guess + 1
+    cdef int size = n + w_max
     qp.g_max = _max_abs(qp.neg_g, n)
     # One allocation for every work array.
-    cdef size_t n_doubles = 2 * size * size + 2 * size + 4 * n + 9 * m + 3 * w_max
+    cdef size_t n_doubles = 2 * size * size + 2 * size + 3 * n + 9 * m + 3 * w_max
     cdef double *buf = <double *>malloc(n_doubles * sizeof(double))
-    cdef int *ibuf = <int *>malloc((size + 4 * w_max) * sizeof(int))
+    cdef int *ipiv = <int *>malloc(size * sizeof(int))
     cdef char *in_w = <char *>malloc((m + 1) * sizeof(char))
-    if buf == NULL or ibuf == NULL or in_w == NULL:
+    if buf == NULL or ipiv == NULL or in_w == NULL:
         free(buf)
-        free(ibuf)
+        free(ipiv)
         free(in_w)
         raise MemoryError()
     qp.kkt = buf
     qp.lu = qp.kkt + size * size
     qp.rhs = qp.lu + size * size
     qp.res = qp.rhs + size
-    cdef double *z = qp.res + size
-    cdef double *z_star = z + n
+    qp.ipiv = ipiv
+    cdef double *z_star = qp.res + size
     cdef double *p_z = z_star + n
     cdef double *z_free = p_z + n
     cdef double *lo_n = z_free + n  # the bounds, nudged (below)
@@ -381,30 +400,23 @@ def solve_active_set(
     cdef double *lam = spare + m
     cdef double *bound = lam + w_max
     cdef double *signed_lam = bound + w_max
-    qp.ipiv = ibuf
-    cdef int *idx = ibuf + size
-    cdef int *sides = idx + w_max
-    cdef int iterations = 0, w = 0, found, i, j, block, worst
+    cdef int iterations = 0, w = 0, found, i, block, worst
     cdef int attempts = 0
     cdef bint any_soft = False, soft
     cdef double row_scale, z_scale, size_step, ratio, best, alpha, tol, gap, worst_gap
     cdef double lo, up
     try:
-        if n_guess:
-            gi = guess_idx
-            gs = guess_sides
-            for i in range(n_guess):
-                idx[i] = gi[i]
-                sides[i] = gs[i]
+        if n_guess and m:
             with nogil:
                 found = _try_guess(
-                    &qp, idx, sides, n_guess, feas_tol, min(guess_tries, max_iter),
+                    qp, idx, sides, n_guess, feas_tol, min(guess_tries, max_iter),
                     z, lam, bound, rg, signed_lam, in_w, &attempts,
                 )
             iterations = attempts
+            iterations_out[0] = iterations
             if found >= 0:
-                return _solution(z, n, idx, sides, found, iterations)
-
+                w_io[0] = found
+                return 1
         # Primal active-set iterations from z = 0, slacks at the violation there; r = G z - s.
         # Rows at a bound at z = 0 (joints the higher levels left at a limit) make z = 0 a
         # degenerate vertex where the method can cycle or collect dependent rows; their
@@ -426,8 +438,8 @@ def solve_active_set(
         for i in range(n):
             z[i] = 0.0
         # The unconstrained minimiser (no row held).
-        if _kkt_solve(&qp, idx, bound, 0, z_free, lam, &soft) < 0:
-            return None
+        if _kkt_solve(qp, idx, bound, 0, z_free, lam, &soft) < 0:
+            return 0
         z_scale = _max_abs(z_free, n)
         seen = set()
         while iterations < max_iter:
@@ -435,13 +447,13 @@ def solve_active_set(
             if w:
                 for i in range(w):
                     bound[i] = up_n[idx[i]] if sides[i] > 0 else lo_n[idx[i]]
-                if _kkt_solve(&qp, idx, bound, w, z_star, lam, &soft) < 0:
-                    return None
+                if _kkt_solve(qp, idx, bound, w, z_star, lam, &soft) < 0:
+                    return 0
             else:
                 memcpy(z_star, z_free, n * sizeof(double))
             for i in range(n):
                 p_z[i] = z_star[i] - z[i]
-            gemv(dgemv, b"T", n, m, qp.rows, n, p_z, rate)  # d(G z - s) along the full step
+            gemv(dgemv, b"T", n, m, <double *>qp.rows, n, p_z, rate)  # d(G z - s) along the full step
             size_step = _max_abs(p_z, n) + 1e-4 * (_max_abs(z, n) + z_scale)
             if any_soft:
                 for i in range(m):
@@ -484,7 +496,7 @@ def solve_active_set(
                 memcpy(s, s_star, m * sizeof(double))
             # At the working set's minimiser: optimal unless a multiplier has the wrong sign.
             worst = -1
-            tol = _mult_tol(&qp, lam, w) if w else 0.0
+            tol = _mult_tol(qp, lam, w) if w else 0.0
             for i in range(w):
                 signed_lam[i] = sides[i] * lam[i]
                 if worst < 0 or signed_lam[i] < signed_lam[worst]:
@@ -502,7 +514,7 @@ def solve_active_set(
                 seen.add(key)
             if worst < 0 or signed_lam[worst] >= -tol:
                 # Every iterate is feasible up to rounding; make sure of it (hard rows).
-                gemv(dgemv, b"T", n, m, qp.rows, n, z, r)
+                gemv(dgemv, b"T", n, m, <double *>qp.rows, n, z, r)
                 worst_gap = 0.0
                 for i in range(m):
                     if qp.soft_inv[i] > 0.0:
@@ -510,16 +522,19 @@ def solve_active_set(
                     gap = max(lo_n[i] - r[i], r[i] - up_n[i])
                     worst_gap = max(worst_gap, gap)
                 if worst_gap > feas_tol:
-                    return None
-                return _solution(z, n, idx, sides, w, iterations)
+                    return 0
+                w_io[0] = w
+                iterations_out[0] = iterations
+                return 1
             in_w[idx[worst]] = 0
             for i in range(worst, w - 1):
                 idx[i], sides[i] = idx[i + 1], sides[i + 1]
             w -= 1
-        return None
+        return 0
     finally:
+        iterations_out[0] = iterations
         free(buf)
-        free(ibuf)
+        free(ipiv)
         free(in_w)
 
 

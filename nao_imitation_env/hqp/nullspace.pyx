@@ -23,6 +23,7 @@ one numpy call each (1 to 3 us) was most of the time.
 import numpy as np
 
 from libc.stdlib cimport free, malloc
+from libc.string cimport memcpy
 
 from nao_imitation_env.hqp._lapack cimport (
     dgemv_t,
@@ -80,12 +81,33 @@ def lstsq_nullspace(a_mat, b, double eps, double rtol, *, bint solve=True):
         raise ValueError(f"b has shape {b_arr.shape}, a_mat needs ({a_arr.shape[0]},)")
     cdef const double[:, ::1] a = a_arr
     cdef const double[::1] bv = b_arr
-    cdef int m = a.shape[0], n = a.shape[1]
+    cdef int m = a.shape[0], n = a.shape[1], rank = 0
+    z = np.zeros(n)
+    q_full = np.zeros((n, n), order="F")
+    cdef double[::1] zv = z
+    cdef double[::1, :] q = q_full
+    lstsq_core(m, n, &a[0, 0], &bv[0], eps, rtol, solve, &zv[0], &q[0, 0], &rank)
+    return (z if solve else None), q_full[:, rank:], rank
+
+
+cdef int lstsq_core(
+    int m,
+    int n,
+    const double *a,
+    const double *b,
+    double eps,
+    double rtol,
+    bint solve,
+    double *z,
+    double *q,
+    int *rank_out,
+) except -1:
     cdef int k = m if m < n else n
     cdef int lwork = 3 * (m if m > n else n) + 1 + (m + n + 1) * _BLOCK
     cdef int info = 0, rank = 0, i, j, one = 1
     cdef double d0, alpha = 1.0, beta = 0.0
-    cdef bint exact
+    cdef double *am = <double *>a  # BLAS takes no const; a is only read
+    cdef double *bm = <double *>b
     # Column-major, A's C-ordered memory is A^T (n x m, leading dimension n): the matrix the
     # QR is of. One allocation for every work array.
     cdef double *qr = <double *>malloc(
@@ -99,15 +121,12 @@ def lstsq_nullspace(a_mat, b, double eps, double rtol, *, bint solve=True):
     cdef double *tau = qr + n * m
     cdef double *work = tau + k
     cdef double *gram = work + lwork  # up to m x m
-    cdef double *tmp = gram + m * m  # up to m x (m + n): R1, right-hand sides
+    cdef double *tmp = gram + m * m  # up to m x (m + n): P^T b, then R1
     cdef double *y = tmp + m * (m + n)  # n
-    cdef double[::1, :] q
-    cdef double[::1] zv
     try:
+        memcpy(qr, a, n * m * sizeof(double))
         for i in range(m):
             jpvt[i] = 0  # every column free to pivot
-            for j in range(n):
-                qr[j + i * n] = a[i, j]
         dgeqp3(&n, &m, qr, &n, jpvt, tau, work, &lwork, &info)
         if info != 0:
             raise np.linalg.LinAlgError(f"dgeqp3 failed with info={info}")
@@ -117,70 +136,61 @@ def lstsq_nullspace(a_mat, b, double eps, double rtol, *, bint solve=True):
             for i in range(k):
                 if abs(qr[i + i * n]) > rtol * d0:
                     rank += 1
+        rank_out[0] = rank
         if rank == n:
-            if not solve:
-                return None, np.zeros((n, 0)), n
-            # Full column rank (no null space): (A^T A + eps I) z = A^T b is well posed.
-            z = np.empty(n)
-            zv = z
-            with nogil:
-                dsyrk(b"U", b"N", &n, &m, &alpha, <double *>&a[0, 0], &n, &beta, gram, &n)
+            if solve:
+                # Full column rank (no null space): (A^T A + eps I) z = A^T b is well posed.
+                dsyrk(b"U", b"N", &n, &m, &alpha, am, &n, &beta, gram, &n)
                 for i in range(n):
                     gram[i + i * n] += eps
-                gemv(dgemv, b"N", n, m, <double *>&a[0, 0], n, <double *>&bv[0], &zv[0])
-                dposv(b"U", &n, &one, gram, &n, &zv[0], &n, &info)
-            if info != 0:
-                raise np.linalg.LinAlgError(f"least-squares solve failed with info={info}")
-            return z, np.zeros((n, 0)), n
+                gemv(dgemv, b"N", n, m, am, n, bm, z)
+                dposv(b"U", &n, &one, gram, &n, z, &n, &info)
+                if info != 0:
+                    raise np.linalg.LinAlgError(f"least-squares solve failed with info={info}")
+            return 0
         # The full n x n orthogonal factor from the k Householder reflectors.
-        q_full = np.zeros((n, n), order="F")
-        q = q_full
-        for j in range(k):
-            for i in range(n):
-                q[i, j] = qr[i + j * n]
-        dorgqr(&n, &n, &k, &q[0, 0], &n, tau, work, &lwork, &info)
+        memcpy(q, qr, n * k * sizeof(double))
+        for i in range(n * k, n * n):
+            q[i] = 0.0
+        dorgqr(&n, &n, &k, q, &n, tau, work, &lwork, &info)
         if info != 0:
             raise np.linalg.LinAlgError(f"dorgqr failed with info={info}")
-        if not solve:
-            return None, q_full[:, rank:], rank
-        z = np.zeros(n)
-        if rank == 0:
-            return z, q_full, 0
-        zv = z
+        for i in range(n):
+            z[i] = 0.0
+        if not solve or rank == 0:
+            return 0
         for i in range(m):  # P^T b
-            tmp[i] = bv[jpvt[i] - 1]
-        exact = eps <= _EXACT * d0 * d0
-        with nogil:
-            if rank == m and exact:
-                # Negligible damping: R1^T y = P^T b is square lower triangular and met
-                # exactly (the upper triangle of the packed QR is R).
-                dtrtrs(b"U", b"T", b"N", &m, &one, qr, &n, tmp, &m, &info)
-                gemv(dgemv, b"N", n, m, &q[0, 0], n, tmp, &zv[0])
-            elif rank == m:
-                # Full row rank: the damped minimiser is A^T (A A^T + eps I)^-1 b (m x m,
-                # well posed).
-                dsyrk(b"U", b"T", &m, &n, &alpha, <double *>&a[0, 0], &n, &beta, gram, &m)
-                for i in range(m):
-                    gram[i + i * m] += eps
-                    y[i] = bv[i]
-                dposv(b"U", &m, &one, gram, &m, y, &m, &info)
-                gemv(dgemv, b"N", n, m, <double *>&a[0, 0], n, y, &zv[0])
-            else:
-                # Rank deficient both ways: on the row space, z = Q1 y with
-                # (R1 R1^T + eps I) y = R1 P^T b, R1 the first r rows of R (full row rank:
-                # well posed). R1 goes to tmp + m, column-major (rank x m).
-                for j in range(m):
-                    for i in range(rank):
-                        tmp[m + i + j * rank] = qr[i + j * n] if i <= j else 0.0
-                dsyrk(b"U", b"N", &rank, &m, &alpha, tmp + m, &rank, &beta, gram, &rank)
+            tmp[i] = b[jpvt[i] - 1]
+        if rank == m and eps <= _EXACT * d0 * d0:
+            # Negligible damping: R1^T y = P^T b is square lower triangular and met exactly
+            # (the upper triangle of the packed QR is R).
+            dtrtrs(b"U", b"T", b"N", &m, &one, qr, &n, tmp, &m, &info)
+            gemv(dgemv, b"N", n, m, q, n, tmp, z)
+        elif rank == m:
+            # Full row rank: the damped minimiser is A^T (A A^T + eps I)^-1 b (m x m, well
+            # posed).
+            dsyrk(b"U", b"T", &m, &n, &alpha, am, &n, &beta, gram, &m)
+            for i in range(m):
+                gram[i + i * m] += eps
+                y[i] = b[i]
+            dposv(b"U", &m, &one, gram, &m, y, &m, &info)
+            gemv(dgemv, b"N", n, m, am, n, y, z)
+        else:
+            # Rank deficient both ways: on the row space, z = Q1 y with
+            # (R1 R1^T + eps I) y = R1 P^T b, R1 the first r rows of R (full row rank: well
+            # posed). R1 goes to tmp + m, column-major (rank x m).
+            for j in range(m):
                 for i in range(rank):
-                    gram[i + i * rank] += eps
-                gemv(dgemv, b"N", rank, m, tmp + m, rank, tmp, y)
-                dposv(b"U", &rank, &one, gram, &rank, y, &rank, &info)
-                gemv(dgemv, b"N", n, rank, &q[0, 0], n, y, &zv[0])
+                    tmp[m + i + j * rank] = qr[i + j * n] if i <= j else 0.0
+            dsyrk(b"U", b"N", &rank, &m, &alpha, tmp + m, &rank, &beta, gram, &rank)
+            for i in range(rank):
+                gram[i + i * rank] += eps
+            gemv(dgemv, b"N", rank, m, tmp + m, rank, tmp, y)
+            dposv(b"U", &rank, &one, gram, &rank, y, &rank, &info)
+            gemv(dgemv, b"N", n, rank, q, n, y, z)
         if info != 0:
             raise np.linalg.LinAlgError(f"least-squares solve failed with info={info}")
-        return z, q_full[:, rank:], rank
+        return 0
     finally:
         free(qr)
         free(jpvt)

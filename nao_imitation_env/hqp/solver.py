@@ -34,9 +34,9 @@ dimensions stay the same), with a second, preconditioned attempt if the first is
 A level whose optimum sat on a bound at the last tick skips the closed form (it would most
 likely break the same bound again) and goes to the active-set method directly; that returns
 the same optimum, with an empty working set if the closed form would have held after all.
-The level QPs are the problems piqp solves (it stays the fallback for every level); being
-strictly convex, each has one optimum, which the active-set method returns verified by the KKT
-conditions rather than to an interior-point tolerance.
+The products with the basis, the QR, the check and the active-set method of one level are one
+call to compiled code (:func:`~nao_imitation_env.hqp.level_qp.solve_level`): at these sizes
+(tens of rows and columns) numpy's per-call overhead was most of the time.
 
 Every inequality row of the tick (the hard boxes, the inherited rows, the level's own rows)
 lives in one stacked buffer in velocity space, so a level's rows in ``z`` and their values at
@@ -57,10 +57,9 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from nao_imitation_env.hqp.active_set import solve_active_set
 from nao_imitation_env.hqp.errors import HqpError
 from nao_imitation_env.hqp.level import Level
-from nao_imitation_env.hqp.nullspace import lstsq_nullspace
+from nao_imitation_env.hqp.level_qp import solve_level
 from nao_imitation_env.hqp.qp import RETRY_SETTINGS, DenseQP
 from nao_imitation_env.hqp.result import (
     DEGRADED_STATUSES,
@@ -327,61 +326,65 @@ class HierarchicalQP:
             elapsed = time.perf_counter() - t0
             return LevelDiagnostics(name, INVALID, "none", nan, nan, elapsed, 0, n_z), v, basis
 
-        live = stack.weighted_rows
-        if live is None:
-            weighted_jac = stack.weight[:, None] * stack.jac
-            target = stack.weight * stack.rhs
-        else:  # zero-weight rows left out
-            weight = stack.weight[live]
-            weighted_jac = weight[:, None] * stack.jac[live]
-            target = weight * stack.rhs[live]
-        target -= weighted_jac @ v  # the level wants A z = target, A = W J Z
         n_old = self._n_rows  # hard rows: boxes and the higher levels' rows
         n_all = self._place_rows(k, stack) if stack.n_ineq else n_old
-        con = self._rows_v[:n_all]
-        lower, upper = self._row_lower[:n_all], self._row_upper[:n_all]
-        cv = con @ v  # every row at the higher levels' solution
-        method, iterations, failed = "none", 0, False
-        identity = basis is self._identity  # level 0: skip the products with the identity
-        if n_z:
-            a_mat = weighted_jac if identity else weighted_jac @ basis
-            rows = con if identity else con @ basis  # the rows in z: C (v + Z z) = cv + rows z
-            # A level whose optimum sat on a bound last tick most likely does again: it goes
-            # straight to the active-set method (the same optimum; an empty working set if
-            # the closed form would have held after all).
-            skip_closed = self._bound_last[k]
-            null = None
-            if len(target):
-                z, null, _ = lstsq_nullspace(
-                    a_mat, target, self._eps[k], self._rtol, solve=not skip_closed
-                )
+        identity = basis is self._identity  # level 0: no products with the identity
+        last = self._guess[k]
+        step = solve_level(
+            stack.jac,
+            stack.rhs,
+            stack.weight,
+            v,
+            None if identity else basis,
+            self._rows_v[:n_all],
+            self._row_lower[:n_all],
+            self._row_upper[:n_all],
+            self._row_soft_inv,
+            n_old,
+            self._eps[k],
+            self._rtol,
+            self._ftol,
+            self._bound_last[k],  # an optimum on a bound last tick: most likely again
+            None if last is None else last[0],
+            None if last is None else last[1],
+            self._row_at,
+            self._as_max_iter,
+        )
+        method, iterations, failed = step.method, step.iterations, False
+        z_basis = basis
+        v, r, residual = step.v, step.r, step.residual
+        if step.basis is not None:  # None: the identity kept (level 0 without task rows)
+            basis = step.basis
+        if method == "active_set":
+            self._bound_last[k] = bool(len(step.active))
+            if len(step.active):
+                self._guess[k] = (self._row_id[step.active], step.sides)
+        elif method == "qp":
+            self._bound_last[k] = False
+            z, qp_iterations = self._solve_piqp(
+                k,
+                step.h_mat,
+                step.g_vec,
+                step.rows,
+                step.cv,
+                step.h_l,
+                step.h_u,
+                self._row_soft_inv[:n_all],
+                n_old,
+            )
+            iterations += qp_iterations
+            if z is None:
+                # Keep the higher levels' solution for this level (z = 0), still hold its
+                # rows there, and let the lower levels go on.
+                failed = True
             else:
-                z = np.zeros(n_z)
-            method = "closed_form"
-            needs_qp = skip_closed
-            if not skip_closed:
-                r = cv + rows @ z if len(target) else cv
-                needs_qp = np.maximum(lower - r, r - upper).max() > self._ftol
-                self._bound_last[k] = bool(needs_qp) and self._bound_last[k]
-            if needs_qp:
-                z, method, iterations = self._solve_qp(k, a_mat, target, rows, cv, n_old)
-                if z is None:
-                    # Keep the higher levels' solution for this level (z = 0), still hold its
-                    # rows there, and let the lower levels go on.
-                    failed = True
-                    z, r = np.zeros(n_z), cv
-                elif n_all > n_old:  # the own rows at the solution, for their slack below
-                    r = cv + rows @ z
-            v = v + (z if identity else basis @ z)
-            if null is not None:  # freeze J v of this level for all lower levels
-                basis = null if identity else basis @ null
-            residual = _norm(a_mat @ z - target)
-        else:
-            residual = _norm(target)
-            r = cv
+                v = v + (z if identity else z_basis @ z)
+                r = step.cv + step.rows @ z
+                residual = _norm(step.a_mat @ z - step.target)
 
         slack = 0.0
         if n_all > n_old:
+            lower, upper = self._row_lower, self._row_upper
             # Pass this level's inequalities down (hard from now on), relaxed by exactly the
             # slack it needed (none in closed form: they held there within the tolerance the
             # checks allow).
@@ -400,51 +403,6 @@ class HierarchicalQP:
             name, status, method, residual, slack, elapsed, iterations, basis.shape[1]
         )
         return diag, v, basis
-
-    def _solve_qp(
-        self,
-        k: int,
-        a_mat: np.ndarray,
-        target: np.ndarray,
-        rows: np.ndarray,
-        cv: np.ndarray,
-        n_old: int,
-    ) -> tuple[np.ndarray | None, str, int]:
-        """The level's QP (see the module docstring) in ``z``: ``(z, method, iterations)``;
-        ``z`` None if neither the active-set method nor piqp gave a usable answer.
-
-        ``rows`` (m, n_z) are the stacked rows in ``z``, ``cv`` (m,) their values at ``v``; the
-        first ``n_old`` are hard, the others the level's own (soft) rows.
-        """
-        m, n_z = rows.shape
-        h_mat = a_mat.T @ a_mat
-        h_mat.flat[:: n_z + 1] += self._eps[k]
-        g_vec = -(a_mat.T @ target)
-        h_l = self._row_lower[:m] - cv
-        h_u = self._row_upper[:m] - cv
-        # z = 0 meets the hard rows (v did, within tolerance): make that exact, so rounding
-        # cannot make the QP infeasible.
-        np.minimum(h_l[:n_old], 0.0, out=h_l[:n_old])
-        np.maximum(h_u[:n_old], 0.0, out=h_u[:n_old])
-        soft_inv = self._row_soft_inv[:m]
-        if self._as_max_iter:
-            guess = None
-            last = self._guess[k]
-            if last is not None:
-                at = self._row_at[last[0]]
-                present = at >= 0
-                guess = (at, last[1]) if present.all() else (at[present], last[1][present])
-            sol = solve_active_set(
-                h_mat, g_vec, rows, h_l, h_u, soft_inv, guess, max_iter=self._as_max_iter
-            )
-            if sol is not None:  # verified: within the bounds, right-sign multipliers
-                self._bound_last[k] = bool(len(sol.active))
-                if len(sol.active):
-                    self._guess[k] = (self._row_id[sol.active], sol.sides)
-                return sol.z, "active_set", sol.iterations
-        self._bound_last[k] = False
-        z, qp_iterations = self._solve_piqp(k, h_mat, g_vec, rows, cv, h_l, h_u, soft_inv, n_old)
-        return z, "qp", qp_iterations
 
     def _usable(self, rows: np.ndarray, cv: np.ndarray, z: np.ndarray, n_old: int) -> bool:
         """True if ``v + Z z`` meets the hard rows within ten times the tolerance."""
