@@ -115,6 +115,31 @@ def test_distance_of_a_point_to_a_capsule_by_hand():
     assert np.isneginf(lb[0]) and np.isneginf(lb[1]) and lb[2] > 0
 
 
+def test_rows_follow_each_state_they_are_read_from(nao):
+    """One constraint read from two kinematic states in turn, each moved between reads, gives
+    what a new constraint gives at that configuration (it keeps references into each state's
+    placements); pairs beyond the activation distance, and only they, have no bound."""
+    sc = nao_self_collision(nao)
+    states = [KinematicState(nao.pin_model), KinematicState(nao.pin_model)]
+    rng = np.random.default_rng(8)
+    for _ in range(3):
+        for state in states:
+            q = random_q(nao, rng)
+            state.update(q)
+            fresh_state = KinematicState(nao.pin_model)
+            fresh_state.update(q)
+            fresh = nao_self_collision(nao)
+            c, lb, ub = sc.compute(state, 0.02)
+            c_new, lb_new, _ = fresh.compute(fresh_state, 0.02)
+            np.testing.assert_array_equal(c, c_new)
+            np.testing.assert_array_equal(lb, lb_new)
+            d = fresh.distances_m(fresh_state)
+            np.testing.assert_array_equal(sc.last_distances_m, d)
+            far = d > sc.activation_m
+            assert np.all(np.isneginf(lb[far])) and np.all(np.isfinite(lb[~far]))
+            assert np.all(np.isposinf(ub))
+
+
 def hand_into_thigh(nao: NaoModel, with_constraint: bool) -> tuple[float, float]:
     """Torso and feet fixed; the left hand is sent to the middle of the left thigh.
 

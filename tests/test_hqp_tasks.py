@@ -167,6 +167,42 @@ def test_frame_task_step_removes_the_gain_fraction_of_the_error(setup):
         np.testing.assert_allclose(task.error(after), (1 - gain) * err0, atol=tol)
 
 
+def test_frame_task_compute_reads_each_state_it_is_given(setup):
+    """``compute`` is ``(J, gain * error / dt)`` at the state passed, for tasks read from two
+    states in turn, each moved between reads (a task keeps a reference into each state's
+    placements): ``J`` the frame's Jacobian there, ``error = (p* - p, log3(R* R^T))``."""
+    rng = np.random.default_rng(12)
+    model = setup.model
+    frame = setup.stack.left_hand.frame
+    target = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3))
+    modes = ("pose", "position", "orientation")
+    tasks = [FrameTask(model, frame, mode, gain=0.5) for mode in modes]
+    tasks.append(FixedFrameConstraint(model, frame, gain=0.5))
+    rows = (slice(0, 6), slice(0, 3), slice(3, 6), slice(0, 6))
+    for task in tasks:
+        task.set_target(target)
+    states = [KinematicState(model), KinematicState(model)]
+    for _ in range(3):
+        for state in states:
+            q = random_q(setup, rng)
+            state.update(q)
+            fresh = KinematicState(model)
+            fresh.update(q)
+            placement = fresh.frame_placement(tasks[0].frame_id)
+            error = np.concatenate(
+                [
+                    target.translation - placement.translation,
+                    pin.log3((target * placement.inverse()).rotation),
+                ]
+            )
+            jac_frame = fresh.frame_jacobian(tasks[0].frame_id)
+            for task, r in zip(tasks, rows, strict=True):
+                jac, rhs = task.compute(state, DT)
+                np.testing.assert_array_equal(jac, jac_frame[r])
+                np.testing.assert_allclose(rhs, 0.5 / DT * error[r], rtol=1e-12, atol=1e-9)
+                np.testing.assert_allclose(task.error(state), error[r], rtol=1e-12, atol=1e-11)
+
+
 def test_joint_task_is_least_squares_on_next_angles():
     """``J v = e`` with gain 1 lands exactly on q_des (the corrected thesis eq. 4.33)."""
     setup = sample_humanoid_setup()

@@ -91,6 +91,8 @@ class ComPolygonConstraint(Constraint):
         self._a = np.zeros((max_halfspaces, 2))
         self._b = np.full(max_halfspaces, np.inf)
         self._k = 0
+        self._lb = np.full(max_halfspaces, -np.inf)
+        self._lb.setflags(write=False)  # returned every tick: a caller cannot change it
         # (vertices, margin) of the polygon set by set_vertices, None after set_halfspaces.
         self._from_vertices: tuple[np.ndarray, float] | None = None
 
@@ -144,7 +146,6 @@ class ComPolygonConstraint(Constraint):
     def compute(
         self, state: KinematicState, dt: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        c = state.com_world_m[:2]
-        mat = self._a @ state.com_jacobian[:2]
-        ub = (self._b - self._a @ c) / dt  # padded rows: inf - 0 = inf
-        return mat, np.full(self.n_rows, -np.inf), ub
+        mat = np.dot(self._a, state.com_jacobian[:2])
+        ub = (self._b - np.dot(self._a, state.com_world_m[:2])) / dt  # padding: inf - 0 = inf
+        return mat, self._lb, ub

@@ -27,6 +27,7 @@ from nao_imitation_env.hqp.task import Task, check_finite
 
 FrameMode = Literal["pose", "position", "orientation"]
 _ROWS = {"pose": slice(0, 6), "position": slice(0, 3), "orientation": slice(3, 6)}
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class FrameTask(Task):
@@ -65,6 +66,9 @@ class FrameTask(Task):
         self._target_position_world_m = np.zeros(3)
         self._target_rotation_world = np.eye(3)
         self._error = np.zeros(6)
+        # The frame's entry of data.oMf, kept between ticks (see _placement).
+        self._data: pin.Data | None = None
+        self._placement_ref: pin.SE3 | None = None
         n_rows = self._rows.stop - self._rows.start
         super().__init__(n_rows, weight, gain, name or f"{mode}:{frame}")
 
@@ -95,9 +99,19 @@ class FrameTask(Task):
         """Make the frame's current world placement the target."""
         self.set_target(state.frame_placement(self.frame_id))
 
+    def _placement(self, state: KinematicState) -> pin.SE3:
+        """The frame's world placement in ``state`` (do not modify).
+
+        pinocchio's ``data.oMf[i]`` is a reference to the entry, which every kinematics update
+        overwrites in place, so the reference is fetched once per data object."""
+        if state.data is not self._data:
+            self._placement_ref = state.frame_placement(self.frame_id)
+            self._data = state.data
+        return self._placement_ref
+
     def _full_error(self, state: KinematicState) -> np.ndarray:
         """The (6,) buffer filled with the position and/or rotation error (not a copy)."""
-        placement = state.frame_placement(self.frame_id)
+        placement = self._placement(state)
         err = self._error
         if self.mode != "orientation":
             err[:3] = self._target_position_world_m - placement.translation
@@ -112,5 +126,17 @@ class FrameTask(Task):
         return state.frame_jacobian(self.frame_id)[self._rows]
 
     def compute(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        # As Task.compute, without the copy of the error.
-        return self.jacobian(state), (self.gain / dt) * self._full_error(state)[self._rows]
+        # As Task.compute with the error and the Jacobian inlined: per tick, the number of
+        # numpy and pinocchio calls is what costs.
+        placement = self._placement(state)
+        jac = pin.getFrameJacobian(state.model, state.data, self.frame_id, _LWA)
+        scale = self.gain / dt
+        if self.mode == "position":
+            return jac[:3], (self._target_position_world_m - placement.translation) * scale
+        rotation_error = pin.log3(self._target_rotation_world @ placement.rotation.T)
+        if self.mode == "orientation":
+            return jac[3:], rotation_error * scale
+        rhs = self._error
+        np.subtract(self._target_position_world_m, placement.translation, out=rhs[:3])
+        rhs[3:] = rotation_error
+        return jac, rhs * scale

@@ -23,7 +23,9 @@ fraction ``gain`` of it per tick (a velocity-damper, as in Kanoun et al. 2011):
 
 so a pair already inside its margin (``d < 0``) is pushed out at ``gain * |d|`` per tick.
 Pairs with ``d`` above ``activation_m`` are far apart: their rows get ``lb = -inf`` (always
-hold) so that the row count, and with it the solver's dimensions, never changes.
+hold) so that the row count, and with it the solver's dimensions, never changes. Their ``C``
+rows are still computed: a tick's cost is dominated by the number of numpy calls, not by the
+row count, and selecting the near rows would take more calls than it saves.
 """
 
 from __future__ import annotations
@@ -38,9 +40,13 @@ from nao_imitation_env.hqp.errors import HqpError
 from nao_imitation_env.hqp.state import KinematicState
 from nao_imitation_env.hqp.task import Constraint, check_gain
 
-# Cyclic index permutations of xyz: (x cross n) = x[YZX] n[ZXY] - x[ZXY] n[YZX].
-_YZX = np.array([1, 2, 0])
-_ZXY = np.array([2, 0, 1])
+# The geometry keeps coordinates in the order x, z, y (rows of its (3, m) arrays): a sum over
+# them, (x + z) + y, then rounds as np.einsum's 3-term dot product, which this module used
+# before, so its results stayed bit-identical.
+_XZY = np.array([0, 2, 1])
+# Rows of [p; n] (6, m), so stored, giving n in xyz order, then p[YZX], p[ZXY], n[ZXY],
+# n[YZX]: p x n = p[YZX] n[ZXY] - p[ZXY] n[YZX].
+_ROW_TAKE = np.array([3, 5, 4, 2, 1, 0, 1, 0, 2, 4, 3, 5, 5, 4, 3])
 
 
 @dataclass(frozen=True)
@@ -142,8 +148,8 @@ class SelfCollisionConstraint(Constraint):
         local_slot = np.concatenate([self._point_slot, self._capsule_slot, self._capsule_slot])
         n_l = len(local)
 
-        def flat(rows: np.ndarray) -> np.ndarray:  # (m, 3) flat indices into H @ local
-            return (4 * local_slot[rows, None] + np.arange(3)) * n_l + rows[:, None]
+        def flat(cols: np.ndarray) -> np.ndarray:  # (3, m) flat indices into H @ local
+            return (4 * local_slot[cols] + _XZY[:, None]) * n_l + cols
 
         n_f = len(self._fids)
         # (n_f, nv) 1 where velocity j moves frame k (its joint's support), else 0.
@@ -153,21 +159,22 @@ class SelfCollisionConstraint(Constraint):
                 if joint > 0:  # 0 is the universe
                     jm = model.joints[joint]
                     self._support[k, jm.idx_v : jm.idx_v + jm.nv] = 1.0
-        self._c = np.zeros((self.n_rows, model.nv))
-        self._lb = np.full(self.n_rows, -np.inf)
         self._ub = np.full(self.n_rows, np.inf)
         self._d = np.full(self.n_rows, np.inf)
         self._pi = np.array([i for i, _ in self.pairs])
         self._cj = np.array([j for _, j in self.pairs])
-        # Each pair's point, capsule start and capsule end in the flattened H @ local, stacked
-        # (3 m, 3) so that one gather fetches all three.
-        self._flat_pab = np.concatenate(
+        # Per pair (columns), its point, capsule start and capsule end in the flattened
+        # H @ local (coordinates x, z, y), stacked (3, 3, m) so that one gather fetches all.
+        self._flat_pab = np.stack(
             [flat(self._pi), flat(n_p + self._cj), flat(n_p + n_k + self._cj)]
         )
         # 1 / |b - a|^2 of each pair's capsule segment (fixed in its frame; 0 for a sphere).
         seg = np.array([np.subtract(c.end_m, c.start_m) for c in self.capsules]).reshape(-1, 3)
         len2 = (seg * seg).sum(axis=1)[self._cj]
         self._inv_len2 = np.divide(1.0, len2, out=np.zeros_like(len2), where=len2 > 0)
+        # The placements of self._fids, kept between ticks (see _placements).
+        self._data: pin.Data | None = None
+        self._frames: list[pin.SE3] = []
         # Per pair: the point frame's support minus the capsule frame's (+1 moves the point
         # only, -1 the capsule only, 0 both or neither).
         self._support_diff = (
@@ -185,61 +192,63 @@ class SelfCollisionConstraint(Constraint):
         raise HqpError(f"{self.name}: no site or body frame {name!r} in model {model.name!r}")
 
     # -- geometry ---------------------------------------------------------------------------
-    def _geometry(self, state: KinematicState) -> tuple[np.ndarray, ...]:
-        """``(d, n, p)`` of every pair, vectorised: gaps (m,), unit normals and points, (m, 3)
-        each (world, m)."""
-        placements = state.data.oMf
-        hom = np.array([placements[f].homogeneous for f in self._fids])  # (n_f, 4, 4)
-        world = (hom.reshape(-1, 4) @ self._local).ravel()
-        m = len(self.pairs)
-        pab = world.take(self._flat_pab)
-        p, a, b = pab[:m], pab[m : 2 * m], pab[2 * m :]
-        ab = b - a
-        delta = p - a
-        t = np.einsum("ij,ij->i", delta, ab)
+    def _placements(self, state: KinematicState) -> list[pin.SE3]:
+        """The world placements of ``self._fids`` in ``state``'s data.
+
+        pinocchio's ``data.oMf[f]`` is a reference to the entry, which every kinematics update
+        overwrites in place, so the references are fetched once per data object."""
+        if state.data is not self._data:
+            placements = state.data.oMf
+            self._frames = [placements[f] for f in self._fids]
+            self._data = state.data
+        return self._frames
+
+    def _geometry(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(d, dist, pdx)`` of every pair: gaps (m,), ``|p - c|`` (m,), and (3, 3, m) with
+        ``pdx[0]`` the points ``p``, ``pdx[1]`` = ``p - c`` (world, m; coordinates x, z, y
+        along axis 1; ``pdx[2]`` scratch)."""
+        hom = np.concatenate([frame.homogeneous for frame in self._placements(state)])
+        pdx = np.dot(hom, self._local).take(self._flat_pab)  # (4 n_f, 4) @ (4, n_l), gathered
+        p, delta, ab = pdx  # delta = a, ab = b so far
+        np.subtract(ab, delta, out=ab)
+        np.subtract(p, delta, out=delta)
+        t = np.add.reduce(delta * ab)  # ufunc reduce: no Python layer of ndarray.sum
         t *= self._inv_len2
         np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)  # np.clip is slow on small arrays
-        delta -= t[:, None] * ab  # p - c, c = a + t (b - a) the closest point
-        dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-        # A point exactly on the axis has no normal; any unit vector is a valid subgradient.
-        on_axis = dist <= 1e-12
-        if on_axis.any():
-            delta[on_axis] = (0.0, 0.0, 1.0)
-            n = delta / np.where(on_axis, 1.0, dist)[:, None]
-        else:
-            n = delta / dist[:, None]
-        d = dist - self._radii
-        return d, n, p
+        ab *= t
+        delta -= ab  # p - c, c = a + t (b - a) the closest point
+        dist = np.sqrt(np.add.reduce(delta * delta))
+        return dist - self._radii, dist, pdx
 
     def distances_m(self, state: KinematicState) -> np.ndarray:
         """(m,) gap ``d`` of every pair (beyond radii and margin), m; negative = too close."""
         return self._geometry(state)[0]
 
-    def _rows(
-        self,
-        state: KinematicState,
-        rows: np.ndarray | None,
-        n: np.ndarray,
-        p: np.ndarray,
-    ) -> np.ndarray:
-        """(k, nv) ``n^T (J_p - J_c)`` of pairs ``rows`` (None: all) with ``n``, ``p`` (k, 3)
-        of those pairs (world)."""
+    def _rows(self, state: KinematicState, dist: np.ndarray, pdx: np.ndarray) -> np.ndarray:
+        """(m, nv) ``n^T (J_p - J_c)`` of every pair from :meth:`_geometry`'s ``dist`` and
+        ``pdx`` (whose ``p - c`` it turns into the normals ``n``)."""
+        n = pdx[1]
+        # A point exactly on the axis has no normal; any unit vector is a valid subgradient.
+        if np.minimum.reduce(dist) <= 1e-12:
+            on_axis = dist <= 1e-12
+            n[:, on_axis] = ((0.0,), (1.0,), (0.0,))  # z (stored x, z, y)
+            dist = np.where(on_axis, 1.0, dist)
+        n /= dist
         # With the WORLD joint Jacobian J (columns [v_O; w]), a point x on frame F moves at
         # v_O + w x x over F's support, so n.v_x = [n; x x n] . J v there. For the pair's
         # closest point c, c x n = p x n (n is parallel to p - c): one row [n; p x n] . J,
         # masked by the point frame's support minus the capsule frame's.
-        w = np.empty((len(n), 6))
-        w[:, :3] = n
-        w[:, 3:] = p[:, _YZX] * n[:, _ZXY] - p[:, _ZXY] * n[:, _YZX]  # p cross n
-        rates = w @ state.joint_jacobians_world
-        rates *= self._support_diff if rows is None else self._support_diff[rows]
+        rows = pdx[:2].reshape(6, -1).take(_ROW_TAKE, axis=0)
+        products = rows[3:9] * rows[9:]
+        w = np.concatenate([rows[:3], np.subtract(products[:3], products[3:])])  # (6, m)
+        rates = np.dot(w.T, state.joint_jacobians_world)
+        rates *= self._support_diff
         return rates
 
     def gradient(self, state: KinematicState, row: int) -> np.ndarray:
         """(nv,) ``d d / d v`` of pair ``row``: ``n^T (J_p - J_c)``."""
-        _, n, p = self._geometry(state)
-        r = np.array([row])
-        return self._rows(state, r, n[r], p[r])[0]
+        _, dist, pdx = self._geometry(state)
+        return self._rows(state, dist, pdx)[row]
 
     @property
     def last_distances_m(self) -> np.ndarray:
@@ -249,14 +258,8 @@ class SelfCollisionConstraint(Constraint):
     def compute(
         self, state: KinematicState, dt: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        d, n, p = self._geometry(state)
-        self._d[:] = d
-        far = d > self.activation_m
-        if far.all():
-            self._lb.fill(-np.inf)
-        else:
-            # Rows of every pair (one product; the far pairs' rows bind nothing).
-            self._c[:] = self._rows(state, None, n, p)
-            np.multiply(d, -self.gain / dt, out=self._lb)
-            self._lb[far] = -np.inf
-        return self._c, self._lb, self._ub
+        d, dist, pdx = self._geometry(state)
+        self._d = d
+        # A NaN gap is not far: its NaN bound flags the level invalid.
+        lb = np.where(d > self.activation_m, -np.inf, d * (-self.gain / dt))
+        return self._rows(state, dist, pdx), lb, self._ub

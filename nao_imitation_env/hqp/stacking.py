@@ -62,6 +62,9 @@ class StackedLevel:
         # setter makes a new array, so an identity check sees every change).
         self._weight_src: list[np.ndarray | None] = [None] * len(self.tasks)
         self.n_eq, self.n_ineq = m, p
+        # Each task's and constraint's rows of the buffers, as views made once.
+        self._task_views = [(self.jac[r], self.rhs[r]) for r in self._task_rows]
+        self._con_views = [(self.con[r], self.lower[r], self.upper[r]) for r in self._con_rows]
         #: Indices of the equality rows with a non-zero weight, or None when that is all of
         #: them (zero-weight rows neither act nor constrain; leaving them out keeps the
         #: level's matrices small). Updated by :meth:`evaluate` when a weight changes.
@@ -70,7 +73,9 @@ class StackedLevel:
     def evaluate(self, state: KinematicState, dt: float) -> bool:
         """Fill the buffers at ``state``; False if any entry is NaN (or a bound pair crosses)."""
         weights_changed = False
-        for i, (task, rows) in enumerate(zip(self.tasks, self._task_rows, strict=True)):
+        for i, (task, rows, (jac_rows, rhs_rows)) in enumerate(
+            zip(self.tasks, self._task_rows, self._task_views, strict=True)
+        ):
             if not task.active:  # zero weight (e.g. the swing-foot task in double support)
                 if not self._zeroed[i]:
                     self.jac[rows] = 0.0
@@ -81,9 +86,7 @@ class StackedLevel:
                     weights_changed = True
                 continue
             self._zeroed[i] = False
-            jac, rhs = task.compute(state, dt)
-            self.jac[rows] = jac
-            self.rhs[rows] = rhs
+            jac_rows[...], rhs_rows[...] = task.compute(state, dt)
             weight = task.weight
             if weight is not self._weight_src[i]:
                 self.weight[rows] = weight
@@ -92,17 +95,17 @@ class StackedLevel:
         if weights_changed:
             nonzero = np.flatnonzero(self.weight)
             self.weighted_rows = None if len(nonzero) == self.n_eq else nonzero
-        for con, rows in zip(self.constraints, self._con_rows, strict=True):
-            mat, lower, upper = con.compute(state, dt)
-            self.con[rows] = mat
-            self.lower[rows] = lower
-            self.upper[rows] = upper
+        for con, (con_rows, lower_rows, upper_rows) in zip(
+            self.constraints, self._con_views, strict=True
+        ):
+            con_rows[...], lower_rows[...], upper_rows[...] = con.compute(state, dt)
         # A NaN or inf anywhere in the matrices makes their sum non-finite (finite entries of
         # these sizes cannot overflow). Bounds may be infinite; ``lower <= upper`` is False for
         # a NaN and for crossed bounds.
-        if not math.isfinite(self._values.sum()):
+        # (ufunc reductions: ndarray.sum and .all add a Python layer each.)
+        if not math.isfinite(np.add.reduce(self._values)):
             return False
-        return not self.n_ineq or bool((self.lower <= self.upper).all())
+        return not self.n_ineq or bool(np.logical_and.reduce(self.lower <= self.upper))
 
 
 def _row_slices(counts: Sequence[int]) -> list[slice]:
