@@ -65,14 +65,9 @@ class StackedLevel:
         # Each task's and constraint's rows of the buffers, as views made once.
         self._task_views = [(self.jac[r], self.rhs[r]) for r in self._task_rows]
         self._con_views = [(self.con[r], self.lower[r], self.upper[r]) for r in self._con_rows]
-        #: Indices of the equality rows with a non-zero weight, or None when that is all of
-        #: them (zero-weight rows neither act nor constrain; leaving them out keeps the
-        #: level's matrices small). Updated by :meth:`evaluate` when a weight changes.
-        self.weighted_rows: np.ndarray | None = None
 
     def evaluate(self, state: KinematicState, dt: float) -> bool:
         """Fill the buffers at ``state``; False if any entry is NaN (or a bound pair crosses)."""
-        weights_changed = False
         for i, (task, rows, (jac_rows, rhs_rows)) in enumerate(
             zip(self.tasks, self._task_rows, self._task_views, strict=True)
         ):
@@ -83,7 +78,6 @@ class StackedLevel:
                     self.weight[rows] = 0.0
                     self._zeroed[i] = True
                     self._weight_src[i] = None
-                    weights_changed = True
                 continue
             self._zeroed[i] = False
             jac_rows[...], rhs_rows[...] = task.compute(state, dt)
@@ -91,10 +85,6 @@ class StackedLevel:
             if weight is not self._weight_src[i]:
                 self.weight[rows] = weight
                 self._weight_src[i] = weight
-                weights_changed = True
-        if weights_changed:
-            nonzero = np.flatnonzero(self.weight)
-            self.weighted_rows = None if len(nonzero) == self.n_eq else nonzero
         for con, (con_rows, lower_rows, upper_rows) in zip(
             self.constraints, self._con_views, strict=True
         ):
