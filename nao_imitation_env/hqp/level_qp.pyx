@@ -55,8 +55,8 @@ cdef class LevelStep:
             in ``h_mat`` ... ``h_u`` for the caller) or ``none`` (no freedom left).
         z: (n_z,) the step in the basis (zeros for ``qp`` and ``none``).
         v: (nv,) ``v + Z z``.
-        basis: (nv, n_z') the basis for the lower levels, ``Z N`` (the given one if the
-            level has no task rows).
+        basis: (nv, n_z') the basis for the lower levels, ``Z N``: the given one if the
+            level has no task rows (None then stands for the identity).
         r: (n_all,) the stacked rows at ``v``.
         residual: ``||A z - t||``.
         iterations: linear solves of the active-set method.
