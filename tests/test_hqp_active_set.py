@@ -162,3 +162,24 @@ def test_gives_up_after_max_iter():
     full = solve_active_set(*qp, max_iter=200)
     assert full is not None and full.iterations > 2
     assert solve_active_set(*qp, max_iter=1) is None
+
+
+def test_mismatched_shapes_are_refused():
+    """The compiled routine checks shapes before touching memory."""
+    h_mat, g, rows, lower, upper, soft_inv = random_level_qp(np.random.default_rng(0), 5, 2, 1, 1.0)
+    with pytest.raises(ValueError, match="rows has shape"):
+        solve_active_set(h_mat, g, rows[:, :4], lower, upper, soft_inv)
+    with pytest.raises(ValueError, match="must have shape"):
+        solve_active_set(h_mat, g, rows, lower[:-1], upper, soft_inv)
+    with pytest.raises(ValueError, match="h_mat"):
+        solve_active_set(h_mat[:4], g, rows, lower, upper, soft_inv)
+
+
+def test_guess_naming_missing_rows_is_skipped():
+    """Entries of a warm start outside the rows (a row gone since the last tick) are ignored."""
+    qp = random_level_qp(np.random.default_rng(1), 6, 3, 2, 4.0)
+    cold = solve_active_set(*qp, max_iter=200)
+    m = qp[2].shape[0]
+    guess = (np.append(cold.active, [m, m + 7, -1]), np.append(cold.sides, [1, -1, 1]))
+    warm = solve_active_set(*qp, guess=guess, max_iter=200)
+    np.testing.assert_allclose(warm.z, cold.z, atol=1e-9)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -50,3 +51,25 @@ def test_damping_gives_the_tikhonov_minimiser(seed, eps):
     z, _, _ = lstsq_nullspace(a, b, eps=eps, rtol=1e-9)
     reference = np.linalg.solve(a.T @ a + eps * np.eye(12), a.T @ b)
     np.testing.assert_allclose(z, reference, atol=1e-9 * (1 + np.linalg.norm(reference)))
+
+
+def test_mismatched_or_empty_input_is_refused():
+    """The compiled routine checks shapes before touching memory."""
+    a = np.ones((3, 4))
+    with pytest.raises(ValueError, match="b has shape"):
+        lstsq_nullspace(a, np.ones(4), eps=1e-6, rtol=1e-9)
+    with pytest.raises(ValueError, match="non-empty"):
+        lstsq_nullspace(np.ones((0, 4)), np.ones(0), eps=1e-6, rtol=1e-9)
+    with pytest.raises(ValueError, match="non-empty"):
+        lstsq_nullspace(np.ones(4), np.ones(4), eps=1e-6, rtol=1e-9)
+
+
+def test_non_contiguous_input_gives_the_same_answer():
+    rng = np.random.default_rng(3)
+    a = rng.standard_normal((12, 10))
+    b = rng.standard_normal(12)
+    z, null, r = lstsq_nullspace(a[::2], b[::2], eps=1e-6, rtol=1e-9)
+    z_c, null_c, r_c = lstsq_nullspace(a[::2].copy(), b[::2].copy(), eps=1e-6, rtol=1e-9)
+    assert r == r_c == 6
+    np.testing.assert_array_equal(z, z_c)
+    np.testing.assert_array_equal(null, null_c)
