@@ -199,7 +199,9 @@ def test_hand_target_inside_the_thigh_stops_outside_it(nao):
 
 def test_offline_retarget_keeps_arms_off_the_legs(real_takes_dir, nao):
     take = read_mvnx(real_takes_dir / "test_mocap.mvnx")
-    result = retarget_offline(take, nao_model=nao)
+    # No preroll: the engagement from ``stand`` onto the take's arms is recorded too; it is what
+    # brings the arms nearest the legs.
+    result = retarget_offline(take, nao_model=nao, preroll_s=0.0)
     sc = nao_self_collision(nao)
     state = KinematicState(nao.pin_model)
     leg_rows = [r for r, (_, j) in enumerate(sc.pairs) if j in LEG_CAPSULES]

@@ -88,6 +88,19 @@ def test_raised_arm_hand_height_follows_the_human(real_takes_dir: Path, name: st
     assert summary["hand_error_mm"] < 25.0
 
 
+@pytest.mark.parametrize("name", ["both_hands_up.mvnx", "test_mocap.mvnx"])
+def test_motion_starts_in_the_take_start_pose(real_takes_dir: Path, name: str):
+    """The robot engages onto the start pose before the take (as in a closed-loop episode):
+    from the first row on the hands are where the scaled human's are, not still on their way
+    from ``stand``."""
+    result = _result(str(real_takes_dir / name))
+    first_rows = np.linalg.norm(result.hands[:5] - result.hand_targets[:5], axis=2)
+    assert first_rows.max() < 0.015, f"{name}: hands {first_rows.max() * 1e3:.1f} mm off"
+    assert result.time[0] == 0.0
+    stand = _nao().stand_joints_rad()
+    assert np.abs(result.q_joints[0] - stand).max() > 0.05, "the start pose is not stand"
+
+
 @pytest.mark.parametrize("name", SINGLE_LEG)
 def test_single_leg_stance_shifts_com_first_and_keeps_stance_foot(name: str):
     result = _result(str(DEMO / name))

@@ -4,7 +4,9 @@ The take is replayed at ``speed`` and sampled at the control rate (positions int
 linearly, orientations by slerp); every tick the same :class:`~.controller.Controller` that drives
 MuJoCo and the real robot computes the command, and the robot is taken to be exactly where the
 plan says (:class:`~.kinematic.KinematicRobot`). The result holds the whole motion at the control
-rate, floating base included, so it replays kinematically in MuJoCo.
+rate, floating base included, so it replays kinematically in MuJoCo. As in a closed-loop episode,
+the robot first engages from ``stand`` onto the take's start pose (not recorded): the result
+starts in that pose.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 from nao_imitation_env.control.controller import Controller, ControllerConfig
 from nao_imitation_env.control.kinematic import KinematicRobot
 from nao_imitation_env.control.safety import command_within_limits
-from nao_imitation_env.human.source import TakeSource
+from nao_imitation_env.human.source import TakeSource, holding_start_pose
 from nao_imitation_env.human.take import Take
 from nao_imitation_env.retarget import Retargeter
 from nao_imitation_env.robot import constants as nao
@@ -134,8 +136,14 @@ def retarget_offline(
     nao_model: NaoModel | None = None,
     config: ControllerConfig | None = None,
     preview_s: float = 0.0,
+    preroll_s: float = 1.5,
 ) -> OfflineResult:
     """Retarget ``take`` played at ``speed`` with the controller at ``rate_hz`` (no physics).
+
+    The robot starts in ``stand``; for ``preroll_s`` before the take (not in the result) the
+    controller sees the take's start pose held still, so its engagement ramp has reached that
+    pose when the take starts, as in a closed-loop episode: row 0 of the result imitates the
+    take's first frame.
 
     ``preview_s`` > 0 lets the balance filter look that far ahead: a first pass of the
     retargeter over the take gives the targets of every tick, and each tick sees the next
@@ -148,26 +156,30 @@ def retarget_offline(
     )
     controller = Controller(nao_model, config)
     robot = KinematicRobot(nao_model)
-    source = TakeSource(take, speed=speed)
     dt = controller.dt_s
-    q = nao_model.stand_q()
-    controller.reset(robot.state(q, 0.0))
+    controller.reset(robot.state(nao_model.stand_q(), 0.0))
+    q = controller.q_plan
+    n_pre = round(preroll_s / dt)
+    for k, frame in enumerate(holding_start_pose(take, n_pre, dt * speed)):
+        controller.step(frame, robot.state(q, k * dt))
+        q = controller.last.q_plan
+    t0 = n_pre * dt  # the robot's clock when the take starts
+    source = TakeSource(take, speed=speed, start_s=t0)
     n_ticks = int(math.floor(source.duration_s / dt)) + 1
     ahead: list = []
     horizon = round(preview_s / dt)
     if horizon > 0:
         look_ahead = Retargeter(config=config.retarget)
-        ahead = [look_ahead.step(source.latest(k * dt)) for k in range(n_ticks)]
+        ahead = [look_ahead.step(source.latest(t0 + k * dt)) for k in range(n_ticks)]
     rows: dict[str, list] = {k: [] for k in OfflineResult.__dataclass_fields__}
     state = controller.solver.state
     sole_ids = [nao_model.pin_frame_id(s) for s in nao.SOLE_SITES.values()]
-    previous = None
     violations = degraded = 0
-    q = controller.q_plan
+    previous = controller.safety.last_command_rad
     for k in range(n_ticks):
         t = k * dt
         window = [a for a in ahead[k + 1 : k + 1 + horizon] if a is not None] or None
-        command = controller.step(source.latest(t), robot.state(q, t), preview=window)
+        command = controller.step(source.latest(t0 + t), robot.state(q, t0 + t), preview=window)
         info = controller.last
         q = info.q_plan
         violations += not command_within_limits(command.q_cmd_rad, previous, dt)

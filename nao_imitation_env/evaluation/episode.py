@@ -28,7 +28,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,7 @@ from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
 from nao_imitation_env.evaluation.metrics import EpisodeMetrics
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.mvnx import read_mvnx
-from nao_imitation_env.human.source import TakeSource
+from nao_imitation_env.human.source import TakeSource, holding_start_pose
 from nao_imitation_env.human.take import Take
 from nao_imitation_env.robot.model import NaoModel
 from nao_imitation_env.transport.mujoco_sim import (
@@ -201,19 +201,10 @@ class ClosedLoop:
         self.frame = None
 
     def _preroll(self) -> None:
-        """Feed the take's first frame for ``preroll_s``, restamped one take period apart
-        (samples and times before the first frame's), so each tick brings a new frame."""
+        """Feed ``preroll_s`` of the take's start pose held still (one new frame a tick)."""
         sim = self.sim
         n = round(self.config.preroll_s / sim.control_period_s)
-        if n <= 0:
-            return
-        first = self.take.frame_at(self.take.start_s)  # what the source shows when it starts
-        period_s = sim.control_period_s * self.speed
-        for i in range(n):
-            back = n - i
-            frame = replace(
-                first, time_s=first.time_s - back * period_s, sample=first.sample - back
-            )
+        for frame in holding_start_pose(self.take, n, sim.control_period_s * self.speed):
             sim.send(self.controller.step(frame, self.state))
             sim.wait_next_tick()
             self.state = sim.read_state()

@@ -7,6 +7,7 @@ live MVN UDP stream implement the same protocol, so nothing downstream knows whi
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Protocol, runtime_checkable
 
 from nao_imitation_env.human.frame import HumanFrame
@@ -70,3 +71,19 @@ class TakeSource:
         if now_s < self.start_s:
             return None
         return self.take.frame_at(self.take_time(now_s))
+
+
+def holding_start_pose(take: Take, n: int, period_s: float) -> list[HumanFrame]:
+    """``n`` frames of a person holding the take's start pose before it plays.
+
+    The take's first frame, restamped ``period_s`` apart (take time) and ending one period
+    before it, with sample counters counting up to it: each is a new frame to a controller, as a
+    live stream of someone standing still would be. Fed before a take, they let the
+    controller's engagement ramp reach the start pose, so that the take's first tick already
+    imitates it.
+    """
+    first = take.frame_at(take.start_s)
+    return [
+        replace(first, time_s=first.time_s - back * period_s, sample=first.sample - back)
+        for back in range(n, 0, -1)
+    ]
