@@ -371,7 +371,7 @@ cdef int active_set_core(
     cdef int size = n + w_max
     qp.g_max = _max_abs(qp.neg_g, n)
     # One allocation for every work array.
-    cdef size_t n_doubles = 2 * size * size + 2 * size + 3 * n + 9 * m + 3 * w_max
+    cdef size_t n_doubles = 2 * size * size + 2 * size + 3 * n + 8 * m + 3 * w_max
     cdef double *buf = <double *>malloc(n_doubles * sizeof(double))
     cdef int *ipiv = <int *>malloc(size * sizeof(int))
     cdef char *in_w = <char *>malloc((m + 1) * sizeof(char))
@@ -396,8 +396,7 @@ cdef int active_set_core(
     cdef double *s_star = s + m
     cdef double *p_s = s_star + m
     cdef double *rg = p_s + m  # the guess's G z
-    cdef double *spare = rg + m
-    cdef double *lam = spare + m
+    cdef double *lam = rg + m
     cdef double *bound = lam + w_max
     cdef double *signed_lam = bound + w_max
     cdef int iterations = 0, w = 0, found, i, block, worst
