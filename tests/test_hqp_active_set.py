@@ -183,3 +183,31 @@ def test_guess_naming_missing_rows_is_skipped():
     guess = (np.append(cold.active, [m, m + 7, -1]), np.append(cold.sides, [1, -1, 1]))
     warm = solve_active_set(*qp, guess=guess, max_iter=200)
     np.testing.assert_allclose(warm.z, cold.z, atol=1e-9)
+
+
+def test_guess_sides_not_matching_its_rows_are_refused():
+    """A warm start's sides are read per guessed row: fewer sides than rows would read past
+    the array in the compiled loop."""
+    h_mat, g, rows, lower, upper, soft_inv = random_level_qp(np.random.default_rng(0), 5, 2, 1, 1.0)
+    with pytest.raises(ValueError, match="guess"):
+        solve_active_set(h_mat, g, rows, lower, upper, soft_inv, guess=(np.arange(4), [1]))
+    with pytest.raises(ValueError, match="guess"):
+        solve_active_set(h_mat, g, rows, lower, upper, soft_inv, guess=([0, 9], [1, -1, 1]))
+
+
+def test_degenerate_shapes():
+    """One variable, no rows, a row of zeros, every row an equality at 0, duplicate and
+    out-of-range guesses: each gives the verified optimum (H = 1, g = -2: z* = 2 if free)."""
+    h_mat, g = np.array([[1.0]]), np.array([-2.0])
+    free = solve_active_set(h_mat, g, np.zeros((0, 1)), np.zeros(0), np.zeros(0), np.zeros(0))
+    assert free is not None and free.z[0] == pytest.approx(2.0) and len(free.active) == 0
+    zero_row = solve_active_set(h_mat, g, np.zeros((1, 1)), [-1.0], [1.0], [0.0])
+    assert zero_row is not None and zero_row.z[0] == pytest.approx(2.0)
+    rows = np.array([[1.0], [2.0], [-1.0]])
+    pinned = solve_active_set(h_mat, g, rows, np.zeros(3), np.zeros(3), np.zeros(3))
+    assert pinned is not None and abs(pinned.z[0]) <= 1e-9
+    box = (rows[:1], [-1.0], [1.0], [0.0])
+    for guess in [([0, 0, 0], [1, 1, 1]), ([5, -2, 0], [1, -1, 1]), ([0], [-1])]:
+        sol = solve_active_set(h_mat, g, *box, guess=guess)
+        assert sol is not None and sol.z[0] == pytest.approx(1.0, abs=1e-12)
+        assert sol.active.tolist() == [0] and sol.sides.tolist() == [1]

@@ -110,3 +110,51 @@ def test_mismatched_shapes_are_refused():
         call((jac, rhs, weight, v, basis, con, lower[:-1], upper, soft_inv), n_old=5)
     with pytest.raises(ValueError, match="basis has shape"):
         call((jac, rhs, weight, v, basis[:-1], con, lower, upper, soft_inv), n_old=5)
+
+
+@pytest.mark.parametrize("sides", [np.ones(1, dtype=np.intp), None])
+def test_guess_sides_not_matching_the_ids_are_refused(sides):
+    """Fewer sides than guessed ids (or none) would be read past the array (or through a
+    null pointer) in the compiled loop."""
+    jac, rhs, weight, v, basis, con, lower, upper, soft_inv = random_level(
+        np.random.default_rng(0), 7, 4, 5, 5, 0.05
+    )
+    with pytest.raises(ValueError, match="guess"):
+        solve_level(
+            jac, rhs, weight, v, basis, con, lower, upper, soft_inv, 5, EPS, RTOL, FTOL, True,
+            np.arange(4), sides, np.arange(5), 50,
+        )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("n_z", "m_eq", "m_rows"), [(0, 3, 4), (1, 3, 4), (NV, 0, 4), (7, 3, 0), (NV, 1, 0), (1, 0, 0)]
+)
+@pytest.mark.parametrize("zero_weights", [False, True])
+def test_degenerate_shapes(n_z, m_eq, m_rows, zero_weights):
+    """No freedom left, one direction, no task rows (or only zero-weight ones), no inequality
+    rows: the step is the numpy one (z = 0 and the basis kept without task rows)."""
+    rng = np.random.default_rng(n_z + 10 * m_eq + 100 * m_rows)
+    level = list(random_level(rng, n_z=max(n_z, 1), m_eq=m_eq, m_rows=m_rows, n_old=m_rows,
+                              width=1e3))  # fmt: skip
+    level[2] = np.zeros(m_eq) if zero_weights else np.full(m_eq, 1.5)
+    if n_z == 0:
+        level[4] = np.zeros((NV, 0))
+    step = call(tuple(level), n_old=m_rows)
+    a_mat, target, _, z_basis = numpy_parts(level)
+    assert step.z.shape == (z_basis.shape[1],) and step.r.shape == (m_rows,)
+    np.testing.assert_allclose(step.r, level[5] @ step.v, atol=1e-10)
+    if n_z == 0:
+        assert step.method == "none" and step.basis.shape == (NV, 0)
+        np.testing.assert_array_equal(step.v, level[3])
+    elif not len(target):
+        assert step.method == "closed_form"
+        np.testing.assert_array_equal(step.z, 0.0)
+        assert (step.basis is None) == (level[4] is None)
+        if level[4] is not None:
+            np.testing.assert_array_equal(step.basis, level[4])
+    else:
+        z, null, _ = lstsq_nullspace(a_mat, target, EPS, RTOL)
+        assert step.method == "closed_form"
+        np.testing.assert_allclose(step.z, z, atol=1e-10)
+        np.testing.assert_allclose(step.basis, z_basis @ null, atol=1e-10)
+    assert step.residual == pytest.approx(np.linalg.norm(a_mat @ step.z - target), abs=1e-10)

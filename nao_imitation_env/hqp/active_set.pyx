@@ -286,7 +286,7 @@ def solve_active_set(
         singular working set.
 
     Raises:
-        ValueError: the arrays' shapes do not match.
+        ValueError: the arrays' shapes (or the guess's indices and sides) do not match.
     """
     h_arr = np.ascontiguousarray(h_mat, dtype=np.float64)
     neg_g = -np.asarray(g, dtype=np.float64)
@@ -308,6 +308,10 @@ def solve_active_set(
     if guess is not None and len(guess[0]) and m:
         guess_idx = np.asarray(guess[0], dtype=np.intc)
         guess_sides = np.asarray(guess[1], dtype=np.intc)
+        if guess_sides.shape != guess_idx.shape:  # the loop below reads one side per row
+            raise ValueError(
+                f"guess has {guess_idx.shape} indices but {guess_sides.shape} sides"
+            )
         present = (guess_idx >= 0) & (guess_idx < m)
         if not present.all():
             guess_idx, guess_sides = guess_idx[present], guess_sides[present]

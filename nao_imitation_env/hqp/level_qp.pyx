@@ -121,6 +121,8 @@ def solve_level(
     if (con.shape[1] != nv or lower.shape[0] != m_all or upper.shape[0] != m_all
             or soft_inv.shape[0] < m_all or not 0 <= n_old <= m_all):
         raise ValueError("con, lower, upper, soft_inv and n_old do not match")
+    if guess_ids is not None and (guess_sides is None or len(guess_sides) != len(guess_ids)):
+        raise ValueError("guess_ids and guess_sides do not match")  # one side read per id
     cdef bint identity = basis is None
     cdef const double[::1, :] zb
     cdef int nz = nv
