@@ -211,3 +211,9 @@ def test_degenerate_shapes():
         sol = solve_active_set(h_mat, g, *box, guess=guess)
         assert sol is not None and sol.z[0] == pytest.approx(1.0, abs=1e-12)
         assert sol.active.tolist() == [0] and sol.sides.tolist() == [1]
+    # A soft row guessed twice counts its slack twice in the working-set solve: that point
+    # (z = 200/67) is not the optimum z = 300/101 of min z^2/2 + 50 (3 - z)^2 and is refused.
+    soft = (np.ones((1, 1)), [3.0], [np.inf], [1e-2])
+    twice = solve_active_set(h_mat, [0.0], *soft, guess=([0, 0], [-1, -1]))
+    assert twice is not None and twice.z[0] == pytest.approx(300 / 101, abs=1e-12)
+    assert twice.active.tolist() == [0]
