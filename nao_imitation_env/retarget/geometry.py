@@ -31,13 +31,28 @@ def rot_z(angle_rad: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+_EYE = np.eye(3)
+_EYE.setflags(write=False)
+
+
+class AxisRotation:
+    """``R_u(angle)`` about one fixed axis ``u`` (normalised here), for many angles: the
+    angle-free Rodrigues terms ``[u]x`` and ``u u^T`` are computed once."""
+
+    def __init__(self, axis: np.ndarray) -> None:
+        u = np.asarray(axis, dtype=float)
+        u = u / np.linalg.norm(u)
+        self.cross = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+        self.outer = np.outer(u, u)
+
+    def __call__(self, angle_rad: float) -> np.ndarray:
+        c, s = math.cos(angle_rad), math.sin(angle_rad)
+        return c * _EYE + s * self.cross + (1.0 - c) * self.outer
+
+
 def rot_axis(axis: np.ndarray, angle_rad: float) -> np.ndarray:
     """``R_u(angle)`` about the unit vector ``axis`` (Rodrigues' formula)."""
-    u = np.asarray(axis, dtype=float)
-    u = u / np.linalg.norm(u)
-    k = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return c * np.eye(3) + s * k + (1.0 - c) * np.outer(u, u)
+    return AxisRotation(axis)(angle_rad)
 
 
 def unit(v: np.ndarray) -> np.ndarray:
@@ -55,9 +70,14 @@ def best_angle_about_axis(m: np.ndarray, axis: np.ndarray) -> float:
     ``M = R_u(a0)`` it returns ``a0``; for ``M = R_u(a0) S`` with ``S`` a small swing it returns a
     twist angle close to ``a0`` (no singularity when ``M`` swings the axis away).
     """
-    u = unit(axis)
+    return best_angle_about_unit_axis(np.asarray(m), unit(axis))
+
+
+def best_angle_about_unit_axis(m: np.ndarray, u: np.ndarray) -> float:
+    """:func:`best_angle_about_axis` for an array ``m`` (3, 3) and an axis ``u`` already of unit
+    length (skips normalising it)."""
     w = np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
-    return math.atan2(float(u @ w), float(np.trace(m) - u @ m @ u))
+    return math.atan2(float(u @ w), float(m.trace() - u @ m @ u))
 
 
 def heading_rotation(forward: np.ndarray) -> np.ndarray:

@@ -87,6 +87,7 @@ _SQRT2 = math.sqrt(2.0)
 _X = np.array([1.0, 0.0, 0.0])
 #: HipYawPitch axes, left and right (Aldebaran).
 HIP_YAW_PITCH_AXES = (np.array([0.0, 1.0, -1.0]) / _SQRT2, np.array([0.0, 1.0, 1.0]) / _SQRT2)
+_HIP_YAW_PITCH_ROTATIONS = tuple(geo.AxisRotation(a) for a in HIP_YAW_PITCH_AXES)
 #: Angle of NAO's shoulder->elbow line from the upper-arm (LBicep) x axis, left arm.
 ELBOW_OFFSET_ANGLE_RAD = math.atan2(nao.ELBOW_OFFSET_Y_M, nao.UPPER_ARM_LENGTH_M)
 
@@ -99,6 +100,20 @@ ELBOW_PLANE_COS = (-0.6, -0.2)
 _N_UA = tuple(geo.rot_y(math.pi / 2.0) @ geo.rot_x(-s * math.pi / 2.0) for s in (1.0, -1.0))
 
 _INDEX = {name: i for i, name in enumerate(nao.JOINT_NAMES)}
+#: Indices in ``q`` of the values :func:`_arm` and :func:`_leg` return, left and right.
+_ARM_INDEX = tuple(
+    tuple(
+        _INDEX[side + n]
+        for n in ("ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw")
+    )
+    for side in "LR"
+)
+_LEG_INDEX = tuple(
+    tuple(_INDEX[side + n] for n in ("HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll"))
+    for side in "LR"
+)
+_HYP_MIN_RAD = float(nao.Q_MIN_RAD[_INDEX["LHipYawPitch"]])
+_HYP_MAX_RAD = float(nao.Q_MAX_RAD[_INDEX["LHipYawPitch"]])
 #: |cos HipPitch| between which the hip roll blends from the thigh's hinge axis to its direction.
 _THIGH_HORIZONTAL_BLEND = (math.sin(math.radians(10.0)), math.sin(math.radians(30.0)))
 #: Joints whose mapped angle is a twist read modulo 2 pi.
@@ -132,7 +147,10 @@ def _head(t: np.ndarray, head: np.ndarray) -> tuple[float, float]:
 
 @functools.lru_cache(maxsize=64)
 def _elbow_correction_cached(reference_dir: tuple[float, float, float]) -> np.ndarray:
-    return _elbow_correction(np.array(reference_dir))
+    """:func:`_elbow_correction`, once per calibration direction (read-only result)."""
+    c = _elbow_correction(np.array(reference_dir))
+    c.setflags(write=False)
+    return c
 
 
 def _elbow_correction(reference_dir: np.ndarray) -> np.ndarray:
@@ -146,8 +164,10 @@ def _elbow_correction(reference_dir: np.ndarray) -> np.ndarray:
 
 
 def _arm(
-    t: np.ndarray, kp: HumanKeypoints, calib: HumanCalibration, k: int, wrist_yaw_npose_rad: float
+    t: np.ndarray, kp: HumanKeypoints, calib: HumanCalibration, k: int, wrist_npose: np.ndarray
 ) -> tuple[float, float, float, float, float]:
+    """ShoulderPitch, ShoulderRoll, ElbowYaw, ElbowRoll, WristYaw of arm ``k``; ``wrist_npose``
+    is ``R_x(wrist_yaw_npose_rad)``."""
     s = 1.0 if k == 0 else -1.0
     limbs = LIMBS[k]
     beta = s * ELBOW_OFFSET_ANGLE_RAD
@@ -158,9 +178,9 @@ def _arm(
     r_d = geo.rot_y(pitch) @ geo.rot_z(line_roll)
     n_ua = _N_UA[k]
     f_ua = kp.aligned[limbs.upper_arm]
-    yaw_twist = geo.best_angle_about_axis(r_d.T @ t.T @ f_ua @ n_ua, _X)
+    yaw_twist = geo.best_angle_about_unit_axis(r_d.T @ t.T @ f_ua @ n_ua, _X)
     e_h = (
-        _elbow_correction(calib.forearm_in_upper_arm[k])
+        _elbow_correction_cached(tuple(calib.forearm_in_upper_arm[k]))
         @ f_ua.T
         @ geo.unit(kp.wrist[k] - kp.elbow[k])
     )
@@ -173,8 +193,8 @@ def _arm(
     elbow_roll = (1.0 - w) * math.atan2(float(e[1]), float(e[0])) - w * s * bend
     elbow_yaw = geo.wrap_angle(yaw_twist + w * plane)
     r_e = r_d @ geo.rot_x(elbow_yaw) @ geo.rot_z(elbow_roll)
-    b_fa = t.T @ kp.aligned[limbs.forearm] @ n_ua @ geo.rot_x(wrist_yaw_npose_rad)
-    wrist_yaw = geo.best_angle_about_axis(r_e.T @ b_fa, _X)
+    b_fa = t.T @ kp.aligned[limbs.forearm] @ n_ua @ wrist_npose
+    wrist_yaw = geo.best_angle_about_unit_axis(r_e.T @ b_fa, _X)
     return pitch, roll, elbow_yaw, elbow_roll, wrist_yaw
 
 
@@ -187,7 +207,7 @@ def _hip_yaw_pitch(p: np.ndarray, thigh: np.ndarray, k: int) -> float:
 
 def _leg(p: np.ndarray, kp: HumanKeypoints, k: int, hyp: float) -> tuple[float, ...]:
     limbs = LIMBS[k]
-    r_a = geo.rot_axis(HIP_YAW_PITCH_AXES[k], hyp)
+    r_a = _HIP_YAW_PITCH_ROTATIONS[k](hyp)
     d = r_a.T @ geo.unit(p.T @ (kp.knee[k] - kp.hip[k]))
     roll_dir = math.atan2(d[1], -d[2])
     if abs(roll_dir) > math.pi / 2.0:  # the other solution, with the thigh flexed past 90 deg
@@ -196,15 +216,16 @@ def _leg(p: np.ndarray, kp: HumanKeypoints, k: int, hyp: float) -> tuple[float, 
     roll_hinge = math.atan2(g[2], g[1])
     w = geo.smoothstep(math.hypot(d[1], d[2]), *_THIGH_HORIZONTAL_BLEND)
     hip_roll = roll_hinge + w * geo.wrap_angle(roll_dir - roll_hinge)
-    d = geo.rot_x(hip_roll).T @ d
+    r_roll = geo.rot_x(hip_roll)
+    d = r_roll.T @ d
     hip_pitch = math.atan2(-d[0], -d[2])
-    r_t = r_a @ geo.rot_x(hip_roll) @ geo.rot_y(hip_pitch)
+    r_t = r_a @ r_roll @ geo.rot_y(hip_pitch)
     u = r_t.T @ geo.unit(p.T @ (kp.ankle[k] - kp.knee[k]))
     knee = math.atan2(-u[0], -u[2])
     m = (r_t @ geo.rot_y(knee)).T @ p.T @ kp.aligned[limbs.foot]
     fx = m[:, 0]
     ankle_pitch = math.atan2(-fx[2], fx[0])
-    ankle_roll = geo.best_angle_about_axis(geo.rot_y(ankle_pitch).T @ m, _X)
+    ankle_roll = geo.best_angle_about_unit_axis(geo.rot_y(ankle_pitch).T @ m, _X)
     return hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll
 
 
@@ -224,28 +245,23 @@ def map_joints(
     """
     t = kp.aligned[TORSO]
     p = kp.aligned[PELVIS]
-    q = np.zeros(nao.N_JOINTS)
+    q = [0.0] * nao.N_JOINTS  # filled as floats, made an array once
     q[_INDEX["HeadYaw"]], q[_INDEX["HeadPitch"]] = _head(t, kp.aligned[HEAD])
-    for k, side in enumerate("LR"):
-        values = _arm(t, kp, calib, k, wrist_yaw_npose_rad)
-        for name, v in zip(
-            ("ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw"),
-            values,
-            strict=True,
-        ):
-            q[_INDEX[side + name]] = v
+    wrist_npose = geo.rot_x(wrist_yaw_npose_rad)
+    for k in range(2):
+        for i, v in zip(_ARM_INDEX[k], _arm(t, kp, calib, k, wrist_npose), strict=True):
+            q[i] = v
     hyp_each = [_hip_yaw_pitch(p, kp.aligned[LIMBS[k].thigh], k) for k in range(2)]
     hyp = 0.5 * (hyp_each[0] + hyp_each[1])
-    hyp_clipped = float(
-        np.clip(hyp, nao.Q_MIN_RAD[_INDEX["LHipYawPitch"]], nao.Q_MAX_RAD[_INDEX["LHipYawPitch"]])
+    # np.clip on one float, without its call overhead (a NaN stays NaN, as with np.clip).
+    hyp_clipped = (
+        _HYP_MIN_RAD if hyp < _HYP_MIN_RAD else _HYP_MAX_RAD if hyp > _HYP_MAX_RAD else hyp
     )
     for k, side in enumerate("LR"):
         q[_INDEX[side + "HipYawPitch"]] = hyp
-        values = _leg(p, kp, k, hyp_clipped)
-        for name, v in zip(
-            ("HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll"), values, strict=True
-        ):
-            q[_INDEX[side + name]] = v
+        for i, v in zip(_LEG_INDEX[k], _leg(p, kp, k, hyp_clipped), strict=True):
+            q[i] = v
+    q = np.array(q)
     if previous_q_rad is not None:
         prev = np.asarray(previous_q_rad, dtype=float)[_WRAPPING]
         q[_WRAPPING] = prev + geo.wrap_angle_array(q[_WRAPPING] - prev)

@@ -68,19 +68,49 @@ _POINT_FIELDS = (
 )  # fmt: skip
 
 
+# Entry (row-major) r of a unit quaternion's rotation matrix is 2 (q_a + sign q_b) off the diagonal
+# and 1 - 2 (q_a + q_b) on it, with q_a, q_b products of two components (flat indices 4 i + j of
+# q q^T, components w, x, y, z = 0, 1, 2, 3): rotations.to_matrix's formulas, term by term.
+_QUAT_TERMS = (
+    (2 * 4 + 2, 3 * 4 + 3, 1.0), (1 * 4 + 2, 0 * 4 + 3, -1.0), (1 * 4 + 3, 0 * 4 + 2, 1.0),
+    (1 * 4 + 2, 0 * 4 + 3, 1.0), (1 * 4 + 1, 3 * 4 + 3, 1.0), (2 * 4 + 3, 0 * 4 + 1, -1.0),
+    (1 * 4 + 3, 0 * 4 + 2, -1.0), (2 * 4 + 3, 0 * 4 + 1, 1.0), (1 * 4 + 1, 2 * 4 + 2, 1.0),
+)  # fmt: skip
+_QUAT_A, _QUAT_B, _QUAT_SIGN = (np.array(column) for column in zip(*_QUAT_TERMS, strict=True))
+_DIAGONAL = np.array([0, 4, 8])
+
+
+def rotation_matrices(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3), C-contiguous, of quaternions (..., 4) (w, x, y, z).
+
+    The same values as :func:`nao_imitation_env.human.rotations.to_matrix`, bit for bit (the same
+    normalisation, products and sums, term by term), in a few array operations instead of its
+    thirty-odd: this runs once per retargeted frame.
+    """
+    q = rotations.normalize(q_wxyz)
+    lead = q.shape[:-1]
+    products = (q[..., :, None] * q[..., None, :]).reshape(lead + (16,))
+    m = np.empty(lead + (9,))
+    np.add(products[..., _QUAT_A], _QUAT_SIGN * products[..., _QUAT_B], out=m)
+    m *= 2.0
+    m[..., _DIAGONAL] = 1.0 - m[..., _DIAGONAL]
+    return m.reshape(lead + (3, 3))
+
+
+#: (left, right) MVN segment indices of each per-side body point.
+_SIDE = {
+    attr: np.array([getattr(m, attr) for m in LIMBS])
+    for attr in ("thigh", "shank", "foot", "toe", "upper_arm", "forearm", "hand")
+}
+
+
 def human_keypoints(frame: HumanFrame, calib: HumanCalibration) -> HumanKeypoints:
     """Body points and aligned frames of ``frame`` (assumed finite)."""
     pos = frame.positions_world_m
-    rots = rotations.to_matrix(frame.orientations_wxyz)
+    rots = rotation_matrices(frame.orientations_wxyz)
     aligned = rots @ calib.alignment
-
-    def side(attr: str) -> np.ndarray:
-        return np.array([pos[getattr(m, attr)] for m in LIMBS])
-
-    ankle = side("foot")
-    sole = np.array(
-        [ankle[k] - calib.ankle_height_m[k] * aligned[LIMBS[k].foot][:, 2] for k in range(2)]
-    )
+    ankle = pos[_SIDE["foot"]]
+    sole = ankle - np.asarray(calib.ankle_height_m)[:, None] * aligned[_SIDE["foot"], :, 2]
     hand = np.array(
         [pos[m.hand] + rots[m.hand] @ calib.hand_point_segment_m[k] for k, m in enumerate(LIMBS)]
     )
@@ -88,21 +118,22 @@ def human_keypoints(frame: HumanFrame, calib: HumanCalibration) -> HumanKeypoint
     for k in range(2):
         seg = calib.sole_point_segments[k]
         z = pos[seg, 2] + np.einsum("kj,kj->k", rots[seg, 2, :], calib.sole_point_offsets_m[k])
-        sole_height[k] = float(np.min(z)) - calib.floor_z_world_m[k]
-    hip = side("thigh")
-    shoulder = side("upper_arm")
+        sole_height[k] = float(z.min()) - calib.floor_z_world_m[k]
+    hip = pos[_SIDE["thigh"]]
+    shoulder = pos[_SIDE["upper_arm"]]
     return HumanKeypoints(
         hip=hip,
-        knee=side("shank"),
+        knee=pos[_SIDE["shank"]],
         ankle=ankle,
         sole=sole,
-        ball=side("toe"),
+        ball=pos[_SIDE["toe"]],
         shoulder=shoulder,
-        elbow=side("forearm"),
-        wrist=side("hand"),
+        elbow=pos[_SIDE["forearm"]],
+        wrist=pos[_SIDE["hand"]],
         hand=hand,
-        hip_centre=hip.mean(axis=0),
-        shoulder_centre=shoulder.mean(axis=0),
+        # The mean of two rows, as ``mean(axis=0)`` computes it, without its call overhead.
+        hip_centre=(hip[0] + hip[1]) / 2.0,
+        shoulder_centre=(shoulder[0] + shoulder[1]) / 2.0,
         head=pos[HEAD].copy(),
         sole_height_m=sole_height,
         rotations=rots,

@@ -368,12 +368,14 @@ class Retargeter:
             com_world = segment_com_world(frame, calib)
 
         # The lift-off gate works in the double-support frame, where both soles are known.
-        _, r_ds, o_ds = human_support_frame(SupportPhase.DOUBLE, kp, calib)
-        kp_ds = kp.expressed_in(r_ds, o_ds)
+        # Only the ankles are needed there; the whole body is expressed once, in the final frame.
+        frame_ds = human_support_frame(SupportPhase.DOUBLE, kp, calib)
+        _, r_ds, o_ds = frame_ds
+        ankle_ds = (kp.ankle - o_ds) @ r_ds  # = kp.expressed_in(r_ds, o_ds).ankle
         com_ds = r_ds.T @ (com_world - o_ds)
         soles_ds = robot_soles(SupportPhase.DOUBLE, cfg.robot_half_foot_separation_m)
         com_ds_ret = retarget_com(
-            com_ds, kp_ds.ankle[0], kp_ds.ankle[1], soles_ds[0], soles_ds[1],
+            com_ds, ankle_ds[0], ankle_ds[1], soles_ds[0], soles_ds[1],
             human_extent=self.human_extent, robot_extent=NAO_FOOT_EXTENT,
         )  # fmt: skip
         if self._com_forward_shift_m is None:
@@ -392,7 +394,8 @@ class Retargeter:
         )  # fmt: skip
         phase = decision.phase
 
-        pose, r_s, o_s = human_support_frame(phase, kp, calib)
+        double = phase == SupportPhase.DOUBLE
+        pose, r_s, o_s = frame_ds if double else human_support_frame(phase, kp, calib)
         kp_s = kp.expressed_in(r_s, o_s)
         soles = robot_soles(phase, cfg.robot_half_foot_separation_m)
         hip_centre = None
@@ -401,8 +404,8 @@ class Retargeter:
         scaled = scale_to_robot(
             kp_s, phase, soles, float(com_ds_ret.offset), cfg.segments, hip_centre_m=hip_centre
         )
-        com_s = r_s.T @ (com_world - o_s)
-        if phase == SupportPhase.DOUBLE:
+        com_s = com_ds if double else r_s.T @ (com_world - o_s)
+        if double:
             com_ret = com_ds_ret
         else:
             com_ret = retarget_com(
