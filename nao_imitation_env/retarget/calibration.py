@@ -30,6 +30,7 @@ frames (the first frames of a take, or the first frames received from a live str
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -93,8 +94,8 @@ def _sole_labels(points: dict[str, np.ndarray]) -> list[str]:
 
 def frame_is_finite(frame: HumanFrame) -> bool:
     """True if the positions and orientations of ``frame`` are all finite."""
-    positions_ok = np.all(np.isfinite(frame.positions_world_m))
-    return bool(positions_ok and np.all(np.isfinite(frame.orientations_wxyz)))
+    positions_ok = np.isfinite(frame.positions_world_m).all()
+    return bool(positions_ok and np.isfinite(frame.orientations_wxyz).all())
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,10 +153,24 @@ class HumanCalibration:
     num_frames: int
     has_points: bool
 
-    @property
+    @functools.cached_property
     def floor_height_world_m(self) -> float:
-        """Mean of the two feet's floor heights, world z, m."""
+        """Mean of the two feet's floor heights, world z, m (computed once: read every frame)."""
         return float(np.mean(self.floor_z_world_m))
+
+    @functools.cached_property
+    def sole_points_both_feet(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The sole points of both feet in one list (left foot's first): segment indices
+        (k_l + k_r,), offsets in their segment frames (k_l + k_r, 3), m, and the index where each
+        foot's points start, ``(0, k_l)`` (for ``np.minimum.reduceat``)."""
+        if min(len(seg) for seg in self.sole_point_segments) == 0:
+            raise CalibrationError("calibration: a foot has no sole points")
+        segments = np.concatenate(self.sole_point_segments)
+        offsets = np.concatenate(self.sole_point_offsets_m)
+        starts = np.array([0, len(self.sole_point_segments[0])])
+        for array in (segments, offsets, starts):
+            array.setflags(write=False)
+        return segments, offsets, starts
 
     # ------------------------------------------------------------------------------------------
     @classmethod

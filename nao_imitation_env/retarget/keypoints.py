@@ -114,11 +114,10 @@ def human_keypoints(frame: HumanFrame, calib: HumanCalibration) -> HumanKeypoint
     hand = np.array(
         [pos[m.hand] + rots[m.hand] @ calib.hand_point_segment_m[k] for k, m in enumerate(LIMBS)]
     )
-    sole_height = np.empty(2)
-    for k in range(2):
-        seg = calib.sole_point_segments[k]
-        z = pos[seg, 2] + np.einsum("kj,kj->k", rots[seg, 2, :], calib.sole_point_offsets_m[k])
-        sole_height[k] = float(z.min()) - calib.floor_z_world_m[k]
+    # Each foot's lowest sole point, both feet at once (the same per-point arithmetic).
+    seg, offsets, starts = calib.sole_points_both_feet
+    z = pos[seg, 2] + np.einsum("kj,kj->k", rots[seg, 2, :], offsets)
+    sole_height = np.minimum.reduceat(z, starts) - calib.floor_z_world_m
     hip = pos[_SIDE["thigh"]]
     shoulder = pos[_SIDE["upper_arm"]]
     return HumanKeypoints(

@@ -255,18 +255,18 @@ def stand_legs(mapping: JointMapping) -> JointMapping:
         q[_JOINT[side + "KneePitch"]] = STAND_KNEE_RAD
         q[_JOINT[side + "AnklePitch"]] = -(STAND_HIP_PITCH_RAD + STAND_KNEE_RAD)
         q[_JOINT[side + "AnkleRoll"]] = 0.0
-    legs = np.array(["Hip" in n or "Knee" in n or "Ankle" in n for n in nao.JOINT_NAMES])
-    unclipped = np.where(legs, q, mapping.q_unclipped_rad)
+    unclipped = np.where(_LEG_JOINTS, q, mapping.q_unclipped_rad)
     return JointMapping(q_rad=q, q_unclipped_rad=unclipped)
 
 
 _JOINT = {name: i for i, name in enumerate(nao.JOINT_NAMES)}
+_LEG_JOINTS = np.array(["Hip" in n or "Knee" in n or "Ankle" in n for n in nao.JOINT_NAMES])
 
 
-def _bounded_rotation(r: np.ndarray, bounds_rad: tuple[float, float, float]) -> np.ndarray:
-    rpy = geo.rpy_from_matrix(r)
-    b = np.asarray(bounds_rad, dtype=float)
-    return np.clip(rpy, -b, b)
+def _bounded_rotation(r: np.ndarray, bounds_rad: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (3,) of ``r``, each within ``+-bounds_rad`` (3,)."""
+    # np.clip's arithmetic (a NaN stays NaN) without the overhead of its wrapper.
+    return np.minimum(np.maximum(geo.rpy_from_matrix(r), -bounds_rad), bounds_rad)
 
 
 class Retargeter:
@@ -292,6 +292,10 @@ class Retargeter:
         self._last_q_unclipped: np.ndarray | None = None
         self._com_forward_shift_m: float | None = None
         self.gate = LiftOffGate(margin_m=self.config.lift_off_margin_m)
+        cfg = self.config
+        self._rpy_max_rad = np.array(
+            [cfg.base_roll_max_rad, cfg.base_pitch_max_rad, cfg.base_yaw_max_rad], dtype=float
+        )
         if calibration is not None:
             self._set_calibration(calibration)
 
@@ -363,7 +367,7 @@ class Retargeter:
         if upper_only:
             human_phase = SupportPhase.DOUBLE
         com_world = frame.com_world_m
-        from_segments = com_world is None or not np.all(np.isfinite(com_world))
+        from_segments = com_world is None or not np.isfinite(com_world).all()
         if from_segments:
             com_world = segment_com_world(frame, calib)
 
@@ -397,7 +401,7 @@ class Retargeter:
         double = phase == SupportPhase.DOUBLE
         pose, r_s, o_s = frame_ds if double else human_support_frame(phase, kp, calib)
         kp_s = kp.expressed_in(r_s, o_s)
-        soles = robot_soles(phase, cfg.robot_half_foot_separation_m)
+        soles = soles_ds if double else robot_soles(phase, cfg.robot_half_foot_separation_m)
         hip_centre = None
         if upper_only:
             hip_centre = np.array([0.0, 0.0, cfg.base_height_start_m - nao.HIP_OFFSET_Z_M])
@@ -431,10 +435,7 @@ class Retargeter:
             )
         )
         base_h = min(cfg.base_height_max_m, max(cfg.base_height_min_m, base_h))
-        base_rpy = _bounded_rotation(
-            r_s.T @ kp.aligned[PELVIS],
-            (cfg.base_roll_max_rad, cfg.base_pitch_max_rad, cfg.base_yaw_max_rad),
-        )
+        base_rpy = _bounded_rotation(r_s.T @ kp.aligned[PELVIS], self._rpy_max_rad)
         previous_q = None if self._last is None else self._last_q_unclipped
         mapping = map_joints(kp, calib, cfg.wrist_yaw_npose_rad, previous_q)
         self._last_q_unclipped = mapping.q_unclipped_rad

@@ -35,13 +35,13 @@ stance leg's chain before a foot lifts (where ``w`` is 0 or 1).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from nao_imitation_env.balance.phase import SupportPhase
-from nao_imitation_env.retarget.geometry import unit
 from nao_imitation_env.retarget.keypoints import HumanKeypoints
 from nao_imitation_env.robot import constants as nao
 
@@ -92,9 +92,76 @@ class ScaledBody:
     head: np.ndarray
 
 
-def _step(parent_robot: np.ndarray, parent_h: np.ndarray, child_h: np.ndarray, length: float):
-    """Eq. 6.6: the child point at ``length`` from the parent, in the human segment's direction."""
-    return parent_robot + length * unit(child_h - parent_h)
+# Rows of the human point table (:func:`_human_points`); per-side points are left, right.
+_SOLE, _ANKLE, _KNEE, _HIP = 0, 2, 4, 6
+_HIP_CENTRE, _SHOULDER_CENTRE, _SHOULDER, _ELBOW, _HAND, _HEAD = 8, 9, 10, 12, 14, 16
+
+
+def _human_points(human: HumanKeypoints) -> np.ndarray:
+    """(17, 3) the human points of the scaling tree, one per row (see the row constants)."""
+    return np.concatenate(
+        (
+            human.sole, human.ankle, human.knee, human.hip, human.hip_centre[None],
+            human.shoulder_centre[None], human.shoulder, human.elbow, human.hand, human.head[None],
+        )
+    )  # fmt: skip
+
+
+def _upper_segments(sg: RobotSegments) -> list[tuple[int, int, float]]:
+    """(parent row, child row, NAO length) above the hip centre: torso, shoulders, upper arms,
+    forearms, neck; the order :func:`_with_upper_body` reads them in."""
+    out = [(_HIP_CENTRE, _SHOULDER_CENTRE, sg.torso_m)]
+    out += [(_SHOULDER_CENTRE, _SHOULDER + k, sg.shoulder_offset_y_m) for k in range(2)]
+    out += [(_SHOULDER + k, _ELBOW + k, sg.upper_arm_m) for k in range(2)]
+    out += [(_ELBOW + k, _HAND + k, sg.forearm_hand_m) for k in range(2)]
+    return out + [(_SHOULDER_CENTRE, _HEAD, sg.neck_m)]
+
+
+def _stance_leg(k: int, sg: RobotSegments) -> list[tuple[int, int, float]]:
+    """Leg ``k`` as a chain up from its sole: foot, tibia, thigh, hip offset."""
+    return [
+        (_SOLE + k, _ANKLE + k, sg.foot_height_m),
+        (_ANKLE + k, _KNEE + k, sg.tibia_m),
+        (_KNEE + k, _HIP + k, sg.thigh_m),
+        (_HIP + k, _HIP_CENTRE, sg.hip_offset_y_m),
+    ]
+
+
+@functools.lru_cache(maxsize=32)
+def _tree(
+    phase: SupportPhase | None, sg: RobotSegments
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Parent rows, child rows and NAO lengths of every segment scaled in ``phase`` (None: the
+    upper body only). Double support: both legs interleaved (foot left, foot right, tibia left,
+    ...); single support: the stance leg up, then the swing leg down from the hip centre
+    (hip offset, thigh, tibia, foot); then :func:`_upper_segments`."""
+    if phase is None:
+        legs = []
+    elif phase == SupportPhase.DOUBLE:
+        legs = [
+            seg for pair in zip(_stance_leg(0, sg), _stance_leg(1, sg), strict=True) for seg in pair
+        ]
+    else:
+        stance = 0 if phase == SupportPhase.LEFT else 1
+        swing = [(parent, child, length) for child, parent, length in _stance_leg(1 - stance, sg)]
+        legs = _stance_leg(stance, sg) + swing[::-1]
+    rows = list(zip(*legs, *_upper_segments(sg), strict=True))
+    parents, children = np.array(rows[0], dtype=np.intp), np.array(rows[1], dtype=np.intp)
+    lengths = np.array(rows[2], dtype=float)
+    for array in (parents, children, lengths):
+        array.setflags(write=False)  # shared by every call (cached)
+    return parents, children, lengths
+
+
+def _scaled_steps(human: HumanKeypoints, phase: SupportPhase | None, sg: RobotSegments):
+    """Eq. 6.6's ``l_l^robot (P_l - P_a) / ||P_l - P_a||`` of every segment of ``_tree(phase)``,
+    one per row, each with the arithmetic of ``length * unit(child - parent)`` (the squared norm
+    as the same BLAS dot product, row by row) in a few array operations."""
+    parents, children, lengths = _tree(phase, sg)
+    points = _human_points(human)
+    d = points[children] - points[parents]
+    norm = np.sqrt(np.matmul(d[:, None, :], d[:, :, None])[:, 0, 0])
+    return lengths[:, None] * (d / np.where(norm > 0.0, norm, 1.0)[:, None])
 
 
 def scale_to_robot(
@@ -119,35 +186,31 @@ def scale_to_robot(
     """
     sg = segments
     sole = np.array(robot_soles_m, dtype=float)
-    ankle = np.zeros((2, 3))
-    knee = np.zeros((2, 3))
-    hip = np.zeros((2, 3))
-    centres = np.zeros((2, 3))
     if hip_centre_m is not None:
         return _upper_body(human, np.asarray(hip_centre_m, dtype=float), sg)
+    phase = SupportPhase(phase)
+    steps = _scaled_steps(human, phase, sg)
+    upper = steps[8:]
     if phase == SupportPhase.DOUBLE:
-        stance = (0, 1)
-    elif phase == SupportPhase.LEFT:
-        stance = (0,)
-    else:
-        stance = (1,)
-    for k in stance:
-        ankle[k] = _step(sole[k], human.sole[k], human.ankle[k], sg.foot_height_m)
-        knee[k] = _step(ankle[k], human.ankle[k], human.knee[k], sg.tibia_m)
-        hip[k] = _step(knee[k], human.knee[k], human.hip[k], sg.thigh_m)
-        centres[k] = _step(hip[k], human.hip[k], human.hip_centre, sg.hip_offset_y_m)
-    if phase == SupportPhase.DOUBLE:
+        ankle = sole + steps[0:2]
+        knee = ankle + steps[2:4]
+        hip = knee + steps[4:6]
+        centres = hip + steps[6:8]
         w = min(1.0, max(0.0, float(right_weight)))
         hip_centre = (1.0 - w) * centres[0] + w * centres[1]
-    else:
-        hip_centre = centres[stance[0]]
-        k = 1 - stance[0]
-        hip[k] = _step(hip_centre, human.hip_centre, human.hip[k], sg.hip_offset_y_m)
-        knee[k] = _step(hip[k], human.hip[k], human.knee[k], sg.thigh_m)
-        ankle[k] = _step(knee[k], human.knee[k], human.ankle[k], sg.tibia_m)
-        sole[k] = _step(ankle[k], human.ankle[k], human.sole[k], sg.foot_height_m)
-
-    return _with_upper_body(human, hip_centre, sole, ankle, knee, hip, sg)
+        return _with_upper_body(upper, hip_centre, sole, ankle, knee, hip)
+    ankle, knee, hip = np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3))
+    k = 0 if phase == SupportPhase.LEFT else 1  # the stance leg
+    ankle[k] = sole[k] + steps[0]
+    knee[k] = ankle[k] + steps[1]
+    hip[k] = knee[k] + steps[2]
+    hip_centre = hip[k] + steps[3]
+    k = 1 - k  # the swing leg, hanging from the hip centre
+    hip[k] = hip_centre + steps[4]
+    knee[k] = hip[k] + steps[5]
+    ankle[k] = knee[k] + steps[6]
+    sole[k] = ankle[k] + steps[7]
+    return _with_upper_body(upper, hip_centre, sole, ankle, knee, hip)
 
 
 def _upper_body(human: HumanKeypoints, hip_centre: np.ndarray, sg: RobotSegments) -> ScaledBody:
@@ -157,24 +220,15 @@ def _upper_body(human: HumanKeypoints, hip_centre: np.ndarray, sg: RobotSegments
     knee = hip - sg.thigh_m * up
     ankle = knee - sg.tibia_m * up
     sole = ankle - sg.foot_height_m * up
-    return _with_upper_body(human, hip_centre, sole, ankle, knee, hip, sg)
+    upper = _scaled_steps(human, None, sg)
+    return _with_upper_body(upper, hip_centre, sole, ankle, knee, hip)
 
 
-def _with_upper_body(human, hip_centre, sole, ankle, knee, hip, sg: RobotSegments) -> ScaledBody:
-    sh_c = _step(hip_centre, human.hip_centre, human.shoulder_centre, sg.torso_m)
-    shoulder = np.array(
-        [
-            _step(sh_c, human.shoulder_centre, human.shoulder[k], sg.shoulder_offset_y_m)
-            for k in range(2)
-        ]
-    )
-    elbow = np.array(
-        [_step(shoulder[k], human.shoulder[k], human.elbow[k], sg.upper_arm_m) for k in range(2)]
-    )
-    hand = np.array(
-        [_step(elbow[k], human.elbow[k], human.hand[k], sg.forearm_hand_m) for k in range(2)]
-    )
-    head = _step(sh_c, human.shoulder_centre, human.head, sg.neck_m)
+def _with_upper_body(upper: np.ndarray, hip_centre, sole, ankle, knee, hip) -> ScaledBody:
+    """The body from its legs and the (8, 3) scaled steps of :func:`_upper_segments`."""
+    sh_c = hip_centre + upper[0]
+    shoulder = sh_c + upper[1:3]
+    elbow = shoulder + upper[3:5]
     return ScaledBody(
         sole=sole,
         ankle=ankle,
@@ -184,6 +238,6 @@ def _with_upper_body(human, hip_centre, sole, ankle, knee, hip, sg: RobotSegment
         shoulder_centre=sh_c,
         shoulder=shoulder,
         elbow=elbow,
-        hand=hand,
-        head=head,
+        hand=elbow + upper[5:7],
+        head=sh_c + upper[7],
     )
