@@ -14,11 +14,16 @@ retargeting uses only the CoM's offset between the feet.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.segments import segment_index
 from nao_imitation_env.retarget.calibration import HumanCalibration
+
+if TYPE_CHECKING:
+    from nao_imitation_env.retarget.keypoints import HumanKeypoints
 
 _PELVIS, _L5, _T12, _T8, _NECK = (segment_index(n) for n in ("Pelvis", "L5", "T12", "T8", "Neck"))
 
@@ -47,11 +52,16 @@ _SEGMENTS: tuple[tuple[float, str, str, float], ...] = (
 assert abs(sum(m for m, *_ in _SEGMENTS) - 1.0) < 1e-9
 
 
-def segment_com_world(frame: HumanFrame, calib: HumanCalibration) -> np.ndarray:
-    """(3,) CoM of the human in ``frame``, world frame, metres (frame assumed finite)."""
+def segment_com_world(
+    frame: HumanFrame, calib: HumanCalibration, keypoints: HumanKeypoints | None = None
+) -> np.ndarray:
+    """(3,) CoM of the human in ``frame``, world frame, metres (frame assumed finite).
+
+    ``keypoints``: ``human_keypoints(frame, calib)`` if the caller has them already (world frame).
+    """
     from nao_imitation_env.retarget.keypoints import human_keypoints
 
-    kp = human_keypoints(frame, calib)
+    kp = human_keypoints(frame, calib) if keypoints is None else keypoints
     pos = frame.positions_world_m
     head_z = kp.aligned[segment_index("Head")][:, 2]
     points = {

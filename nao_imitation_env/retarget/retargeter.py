@@ -369,7 +369,7 @@ class Retargeter:
         com_world = frame.com_world_m
         from_segments = com_world is None or not np.isfinite(com_world).all()
         if from_segments:
-            com_world = segment_com_world(frame, calib)
+            com_world = segment_com_world(frame, calib, kp)
 
         # The lift-off gate works in the double-support frame, where both soles are known.
         # Only the ankles are needed there; the whole body is expressed once, in the final frame.
