@@ -64,6 +64,10 @@ cdef double _RATE_TOL = 1e-9
 #: Relative size of a wrong-sign multiplier that is still taken as zero.
 cdef double _MULT_TOL = 1e-10
 _NO_ROWS = np.zeros(0, dtype=int)
+#: Linear solves spent on a warm start (the guess and its primal-dual updates), and how far a
+#: guessed solution may lie outside a bound (row units): the defaults of every solve.
+GUESS_TRIES = 3
+GUESS_FEAS_TOL = 1e-9
 
 
 cdef class ActiveSetSolution:
@@ -262,8 +266,8 @@ def solve_active_set(
     guess=None,
     *,
     int max_iter=30,
-    int guess_tries=3,
-    double feas_tol=1e-9,
+    int guess_tries=GUESS_TRIES,
+    double feas_tol=GUESS_FEAS_TOL,
 ):
     """Solve the QP of the module docstring.
 

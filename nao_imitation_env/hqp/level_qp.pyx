@@ -36,15 +36,15 @@ from nao_imitation_env.hqp.nullspace cimport lstsq_core
 
 from scipy.linalg import cython_blas
 
+from nao_imitation_env.hqp.active_set import GUESS_FEAS_TOL, GUESS_TRIES
+
 cdef dgemm_t dgemm = <dgemm_t>scipy_routine(cython_blas, "dgemm")
 cdef dgemv_t dgemv = <dgemv_t>scipy_routine(cython_blas, "dgemv")
 cdef dsyrk_t dsyrk = <dsyrk_t>scipy_routine(cython_blas, "dsyrk")
 
 _NO_ROWS = np.zeros(0, dtype=np.intp)
-#: Linear solves spent on the warm start (the guess and its primal-dual updates), and how far
-#: a guessed solution may lie outside a bound (row units): ``solve_active_set``'s defaults.
-cdef int _GUESS_TRIES = 3
-cdef double _GUESS_FEAS_TOL = 1e-9
+cdef int _GUESS_TRIES = GUESS_TRIES
+cdef double _GUESS_FEAS_TOL = GUESS_FEAS_TOL
 
 
 cdef class LevelStep:

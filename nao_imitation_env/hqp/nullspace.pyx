@@ -47,7 +47,7 @@ cdef dsyrk_t dsyrk = <dsyrk_t>scipy_routine(cython_blas, "dsyrk")
 
 #: Below this damping (relative to the largest squared pivot) a full-rank system is solved
 #: exactly; the damping would change the solution by less than about this fraction.
-_EXACT = 1e-10
+cdef double _EXACT = 1e-10
 #: Block size the LAPACK workspaces are sized for (generous for these dimensions).
 cdef int _BLOCK = 64
 
