@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from nao_imitation_env.errors import NaoImitationError
+from nao_imitation_env.files import write_text_atomically
 
 #: Fields every episode has, in this order.
 EPISODE_FIELDS: tuple[str, ...] = (
@@ -142,8 +142,8 @@ def write_report(
     except OSError as exc:
         raise ReportError(f"cannot create the report folder {out}: {exc}") from exc
     report = build_report(episodes)
-    _write_atomic(out / REPORT_JSON, json.dumps(_finite(report), indent=2) + "\n")
-    _write_atomic(out / REPORT_MD, markdown(report, plots, episode_plots))
+    write_text_atomically(out / REPORT_JSON, json.dumps(_finite(report), indent=2) + "\n")
+    write_text_atomically(out / REPORT_MD, markdown(report, plots, episode_plots))
     return report
 
 
@@ -271,14 +271,3 @@ def _fmt(value: float | None, digits: int = 1) -> str:
         return "–"
     text = f"{value:.{digits}f}"
     return text[1:] if text.startswith("-") and float(text) == 0.0 else text  # no "-0.0"
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -10,13 +10,13 @@ degrees, times in milliseconds.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
+from nao_imitation_env.files import write_text_atomically
 from nao_imitation_env.human.mvnx import MVNX_NAMESPACE
 from nao_imitation_env.human.segments import FOOT_CONTACT_NAMES, JOINTS, SEGMENT_NAMES
 from nao_imitation_env.human.take import Take
@@ -149,16 +149,4 @@ def write_mvnx(take: Take, path: str | os.PathLike, decimals: int | Mapping[str,
             lines.append(f"\t\t\t\t<{element}>{text}</{element}>")
         lines.append("\t\t\t</frame>")
     lines += ["\t\t</frames>", "\t</subject>", "</mvnx>", ""]
-    _write_atomically(path, "\n".join(lines))
-
-
-def _write_atomically(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomically(path, "\n".join(lines))
