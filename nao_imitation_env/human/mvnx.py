@@ -16,22 +16,32 @@ MVNX is XML in the default namespace ``http://www.xsens.com/mvn/mvnx``::
             <jointAngle>, <jointAngleXZY>: 22 x 3 degrees   <centerOfMass>: 3 or 9 values
             <footContacts>: 4 flags (some files)           sensor and ergonomic fields: ignored
 
-The file is read with ``iterparse`` and every frame element is dropped once converted, so memory
-is the output arrays plus one frame of XML. Numbers are parsed per field with ``np.fromstring``.
+MVN 2019+ may add finger tracking (``<fingerTrackingSegments>``/``<fingerTrackingJoints>``,
+whose ``<segment>``/``<joint>`` are not body ones, and per-frame ``...FingersLeft``/``Right``
+elements) and props (extra ``<segment>`` s in ``<segments>``, counted in ``segmentCount``).
+
+The file (plain or gzip) is read with lxml's ``iterparse``, which reports only the elements
+above; every frame element is dropped once converted, so the XML tree is never held. Numbers are
+scanned by :class:`~nao_imitation_env.human.decimals.DecimalRows` into blocks of rows (text off
+its exact fast path goes to ``np.fromstring``), and the blocks are copied into the output arrays
+at the end, each freed once copied: memory is the output arrays plus one block.
 """
 
 from __future__ import annotations
 
+import gzip
 import math
 import os
-import xml.etree.ElementTree as ET
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from lxml import etree
 
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.human import rotations
+from nao_imitation_env.human.decimals import DecimalRows
 from nao_imitation_env.human.joint_angles import ISB_OFFSETS_WXYZ
 from nao_imitation_env.human.segments import (
     JOINT_NAME_ALIASES,
@@ -132,6 +142,55 @@ def _parse_floats(text: str | None) -> np.ndarray:
         raise
 
 
+#: Frames per block of parsed values: a quarter of the frames so far, within these bounds, so
+#: blocks hold at most 25 % (or one largest block) more than the output arrays.
+_MIN_BLOCK_FRAMES, _MAX_BLOCK_FRAMES = 64, 4096
+
+#: Elements whose events the parser reports (any namespace); everything else, notably the
+#: children of every frame, is only seen through its frame.
+_EVENT_TAGS = tuple(
+    "{*}" + name
+    for name in ("subject", "segment", "joint", "frames", "frame", "mvn", "comment")
+)  # fmt: skip
+
+#: File name endings of MVNX takes, longest first (see :func:`take_name`).
+MVNX_SUFFIXES = (".mvnx.gz", ".mvnx")
+
+_GZIP_MAGIC = b"\x1f\x8b"
+
+
+def take_name(path: str | os.PathLike) -> str:
+    """The take's name: its file name without ``.mvnx.gz`` or ``.mvnx`` (else without the last
+    suffix), e.g. ``squat`` for ``squat.mvnx.gz``."""
+    name = Path(path).name
+    for suffix in MVNX_SUFFIXES:
+        if name.lower().endswith(suffix) and len(name) > len(suffix):
+            return name[: -len(suffix)]
+    return Path(name).stem
+
+
+def is_take_file(path: str | os.PathLike) -> bool:
+    """True for a file name ending in ``.mvnx`` or ``.mvnx.gz`` (any case)."""
+    return Path(path).name.lower().endswith(MVNX_SUFFIXES)
+
+
+class _Column:
+    """The values of one per-frame element, parsed block by block into float64 rows."""
+
+    def __init__(self, name: str, spec: _Field, width: int):
+        self.name = name
+        self.spec = spec
+        self.width = width
+        self.rows = DecimalRows(width)
+        self.blocks: list[np.ndarray] = []
+        self.last_frame = -1  # number of the motion frame that last had this element
+
+    def new_block(self, frames: int) -> None:
+        block = np.empty((frames, self.width))
+        self.blocks.append(block)
+        self.rows.bind(block)
+
+
 class _Reader:
     """State of one streaming parse (one file)."""
 
@@ -150,31 +209,32 @@ class _Reader:
         self.calibration: dict[str, CalibrationPose] = {}
         self.times_ms: list[float] = []
         self.indices: list[int] = []
-        self.data: dict[str, list[np.ndarray]] = {}
+        self.columns: dict[str, _Column] = {}  # MVNX element name -> column, first-frame order
+        self.by_tag: dict[str, _Column | None] = {}  # qualified tag -> column (None: not read)
         self.com_width: int | None = None
         self.layout_ready = False
         self.last_frame: tuple[int | None, float | None] = (None, None)
         self.frame_elements: tuple[str, ...] = ()
+        self.row = self.block_frames = 0  # next row in the current block, and its rows
 
     def error(self, message: str, frame: int | None = None, time_ms: float | None = None):
         return MvnxError(self.path, message, frame, time_ms)
 
     # --- header ---------------------------------------------------------------------------
 
-    def on_root(self, elem: ET.Element) -> None:
-        ns, _, name = elem.tag[1:].partition("}") if elem.tag[:1] == "{" else ("", "", elem.tag)
+    def on_root(self, tag: str, version: str | None) -> None:
+        ns, _, name = tag[1:].partition("}") if tag[:1] == "{" else ("", "", tag)
         if name != "mvnx":
-            raise self.error(f"not an MVNX file: root element is <{_local(elem.tag)}>, not <mvnx>")
+            raise self.error(f"not an MVNX file: root element is <{name}>, not <mvnx>")
         if ns not in ("", MVNX_NAMESPACE):
             raise self.error(f"not an MVNX file: namespace {ns!r}, expected {MVNX_NAMESPACE!r}")
-        version = elem.get("version")
         if version is not None:
             try:
                 self.mvnx_version = int(version)
             except ValueError:
                 raise self.error(f"<mvnx version> is not an integer: {version!r}") from None
 
-    def on_subject(self, elem: ET.Element) -> None:
+    def on_subject(self, elem) -> None:
         rate = elem.get("frameRate")
         if rate is not None:
             try:
@@ -200,7 +260,7 @@ class _Reader:
         except ValueError:
             raise self.error(f"<{what}> is not an integer: {value!r}") from None
 
-    def on_segment(self, elem: ET.Element) -> None:
+    def on_segment(self, elem) -> None:
         label = elem.get("label")
         if not label:
             raise self.error(f"<segment> number {len(self.segment_labels) + 1} has no label")
@@ -208,11 +268,9 @@ class _Reader:
             raise self.error(f"segment {label!r} is listed twice")
         self.segment_labels.append(label)
         points: dict[str, np.ndarray] = {}
-        for point in elem.iter():
-            if _local(point.tag) != "point":
-                continue
+        for point in elem.iter("{*}point"):
             for child in point:
-                tag = _local(child.tag)
+                tag = _local(child.tag) if isinstance(child.tag, str) else ""
                 if tag not in ("pos_b", "pos_s"):
                     continue
                 self.points_tag = self.points_tag or tag
@@ -230,11 +288,11 @@ class _Reader:
                 points[point.get("label", "")] = xyz
         self.points[label] = points
 
-    def on_joint(self, elem: ET.Element) -> None:
+    def on_joint(self, elem) -> None:
         label = elem.get("label", "")
         self.joint_labels.append(JOINT_NAME_ALIASES.get(label, label))
 
-    def on_frames(self, elem: ET.Element) -> None:
+    def on_frames(self, elem) -> None:
         if elem.get("segmentCount") is not None:
             self.frames_segment_count = self._int_attr(
                 "frames segmentCount", elem.get("segmentCount")
@@ -282,11 +340,10 @@ class _Reader:
 
     # --- frames ---------------------------------------------------------------------------
 
-    def on_frame(self, elem: ET.Element) -> None:
+    def on_frame(self, elem) -> None:
         if not self.layout_ready:
             self._prepare_layout()
         kind = elem.get("type", "normal")
-        time_text = elem.get("time")
         index_text = elem.get("index")
         index = None
         if index_text is not None:
@@ -294,8 +351,10 @@ class _Reader:
                 index = int(index_text)
             except ValueError:
                 raise self.error(f"frame index is not an integer: {index_text!r}") from None
+        count = len(self.times_ms)
         if kind == "normal" and index is None:
-            index = len(self.times_ms)
+            index = count
+        time_text = elem.get("time")
         time_ms = None
         if time_text is not None:
             try:
@@ -310,64 +369,111 @@ class _Reader:
         if time_ms is None:
             raise self.error("normal frame without a time attribute", index)
         self.last_frame = (index, time_ms)
-        if self.times_ms and time_ms <= self.times_ms[-1]:
+        if count and time_ms <= self.times_ms[-1]:
             raise self.error(
                 f"time {time_ms:g} ms is not after the previous frame's {self.times_ms[-1]:g} ms",
                 index,
                 time_ms,
             )
-        first = not self.times_ms
-        seen = set()
-        if first:
-            self.frame_elements = tuple(_local(child.tag) for child in elem)
+        if not count:
+            self._first_frame(elem)
+        row = self.row
+        if row == self.block_frames:
+            frames = min(_MAX_BLOCK_FRAMES, max(_MIN_BLOCK_FRAMES, count // 4))
+            for column in self.columns.values():
+                column.new_block(frames)
+            self.block_frames = frames
+            row = 0
+        by_tag = self.by_tag
+        seen = 0
         for child in elem:
-            name = _local(child.tag)
-            spec = _FIELDS.get(name)
-            if spec is None:
+            tag = child.tag
+            column = by_tag.get(tag, _UNSEEN)
+            if column is _UNSEEN:
+                column = self._column_of(tag, index, time_ms)
+            if column is None:
                 continue
-            if name in seen:
-                raise self.error(f"<{name}> appears twice", index, time_ms)
-            seen.add(name)
-            if not first and name not in self.data:
-                raise self.error(f"<{name}> appears but the first frame has none", index, time_ms)
-            values = self._values(child, name, spec, index, time_ms)
-            self.data.setdefault(name, []).append(values)
-        for name in _REQUIRED:
-            if name not in seen:
-                raise self.error(f"<{name}> is missing", index, time_ms)
-        if not first and len(seen) != len(self.data):
-            absent = sorted(set(self.data) - seen)
-            raise self.error(
-                f"<{'>, <'.join(absent)}> missing (present in earlier frames)", index, time_ms
-            )
+            if column.last_frame == count:
+                raise self.error(f"<{column.name}> appears twice", index, time_ms)
+            column.last_frame = count
+            seen += 1
+            text = child.text
+            if column.rows.parse(text or "", row) != column.width:
+                self._slow_values(column, text, row, index, time_ms)
+        if seen != len(self.columns):
+            self._missing_elements(count, index, time_ms)
+        self.row = row + 1
         self.times_ms.append(time_ms)
         self.indices.append(index)
 
-    def _values(self, child: ET.Element, name: str, spec: _Field, index, time_ms) -> np.ndarray:
+    def _first_frame(self, elem) -> None:
+        """Columns for the elements of the first motion frame, in file order."""
+        names = []
+        for child in elem:
+            if not isinstance(child.tag, str):
+                continue
+            name = _local(child.tag)
+            names.append(name)
+            spec = _FIELDS.get(name)
+            if spec is None or name in self.columns:
+                self.by_tag.setdefault(child.tag, None)
+                continue  # a repeated element is reported by the frame loop
+            if spec.per == "segment":
+                width = self.n_seg * spec.width
+            elif spec.per == "joint":
+                width = self.n_joint * spec.width
+            elif name == "centerOfMass":
+                # 3 values (position) or 9 (position, velocity, acceleration); same in every frame.
+                try:
+                    size = _parse_floats(child.text).size
+                except ValueError:
+                    size = 3  # the frame loop reports the bad number
+                width = self.com_width = size if size in (3, 9) else 3
+            else:
+                width = spec.width
+            self.columns[name] = self.by_tag[child.tag] = _Column(name, spec, width)
+        self.frame_elements = tuple(names)
+
+    def _column_of(self, tag, index, time_ms) -> _Column | None:
+        """A tag not met in the first frame (or not an element): ignored unless it is a field."""
+        if not isinstance(tag, str):
+            return None  # a comment or processing instruction
+        name = _local(tag)
+        column = self.columns.get(name)
+        if column is None and name in _FIELDS:
+            raise self.error(f"<{name}> appears but the first frame has none", index, time_ms)
+        if len(self.by_tag) < 4096:
+            self.by_tag[tag] = column
+        return column
+
+    def _slow_values(self, column: _Column, text, row: int, index, time_ms) -> None:
+        """Text off the fast path: the general parser, its checks, and its exact messages."""
+        name = column.name
         try:
-            values = _parse_floats(child.text)
+            values = _parse_floats(text)
         except ValueError as exc:
             raise self.error(f"<{name}>: {exc}", index, time_ms) from None
-        if spec.per == "segment":
-            expected = self.n_seg * spec.width
-        elif spec.per == "joint":
-            expected = self.n_joint * spec.width
-        elif name == "centerOfMass":
-            # 3 values (position) or 9 (position, velocity, acceleration); same in every frame.
-            expected = self.com_width or (values.size if values.size in (3, 9) else 3)
-            self.com_width = expected
-        else:
-            expected = spec.width
-        if values.size != expected:
+        if values.size != column.width:
             raise self.error(
-                f"<{name}> has {values.size} values, expected {expected}", index, time_ms
+                f"<{name}> has {values.size} values, expected {column.width}", index, time_ms
             )
-        return values
+        if not np.all(np.isfinite(values)):
+            raise self.error(f"<{name}> has NaN or Inf values", index, time_ms)
+        column.blocks[-1][row] = values
 
-    def _calibration_frame(self, elem: ET.Element, kind: str) -> None:
+    def _missing_elements(self, count: int, index, time_ms) -> None:
+        for name in _REQUIRED:
+            if name not in self.columns or self.columns[name].last_frame != count:
+                raise self.error(f"<{name}> is missing", index, time_ms)
+        absent = sorted(n for n, c in self.columns.items() if c.last_frame != count)
+        raise self.error(
+            f"<{'>, <'.join(absent)}> missing (present in earlier frames)", index, time_ms
+        )
+
+    def _calibration_frame(self, elem, kind: str) -> None:
         arrays = {}
         for child in elem:
-            name = _local(child.tag)
+            name = _local(child.tag) if isinstance(child.tag, str) else ""
             if name in _REQUIRED:
                 try:
                     values = _parse_floats(child.text)
@@ -391,38 +497,47 @@ class _Reader:
 
     # --- result ---------------------------------------------------------------------------
 
-    def build(self) -> Take:
-        if not self.times_ms:
-            raise self.error('no motion frames (type="normal")')
-        times_ms = np.asarray(self.times_ms)
-        indices = np.asarray(self.indices)
-        n = times_ms.size
-        arrays: dict[str, np.ndarray] = {}
-        for name in list(self.data):
-            spec = _FIELDS[name]
-            # Stack one field at a time and drop its per-frame pieces at once: peak memory is
-            # the pieces plus one field's array, not twice everything.
-            flat = np.stack(self.data.pop(name))
-            bad = ~np.all(np.isfinite(flat), axis=1)
-            if bad.any():
-                k = int(np.argmax(bad))
-                raise self.error(f"<{name}> has NaN or Inf values", int(indices[k]), times_ms[k])
+    def _assemble(self, column: _Column, n: int, v3: bool) -> np.ndarray:
+        """The column's blocks as one (n, items, width) array in MVN order, each block freed
+        once copied: peak memory is the output plus one block."""
+        spec = column.spec
+        if spec.per == "segment":
+            out = np.empty((n, NUM_SEGMENTS, spec.width))
+        elif spec.per == "joint":
+            if self.joint_idx is None:
+                raise self.error(
+                    f"<{column.name}> present but joints {', '.join(self.joints_missing)} are "
+                    "not in <joints>"
+                )
+            out = np.empty((n, NUM_JOINTS, spec.width))
+        else:
+            out = np.empty((n, column.width))
+        blocks = column.blocks
+        start = 0
+        for b in range(len(blocks)):
+            stop = min(n, start + blocks[b].shape[0])
+            flat = blocks[b][: stop - start]
+            blocks[b] = None
+            part = out[start:stop]
             if spec.per == "segment":
-                out = flat.reshape(n, self.n_seg, spec.width)
-                if not self.seg_identity:
-                    out = out[:, self.seg_idx]
+                items = flat.reshape(-1, self.n_seg, spec.width)
+                part[:] = items if self.seg_identity else items[:, self.seg_idx]
+                if column.name == "orientation":
+                    self._check_quaternions(part, start)
+                    if v3:
+                        part[:] = _v3_to_v4_frames(part)
             elif spec.per == "joint":
-                if self.joint_idx is None:
-                    raise self.error(
-                        f"<{name}> present but joints {', '.join(self.joints_missing)} are not "
-                        "in <joints>"
-                    )
-                out = flat.reshape(n, self.n_joint, spec.width)[:, self.joint_idx]
-                out = np.deg2rad(out)
+                part[:] = flat.reshape(-1, self.n_joint, spec.width)[:, self.joint_idx]
+                np.deg2rad(part, out=part)
             else:
-                out = flat
-            arrays[name] = out
-        norms = np.linalg.norm(arrays["orientation"], axis=2)
+                part[:] = flat
+            del flat, part
+            start = stop
+        column.blocks = []
+        return out
+
+    def _check_quaternions(self, orientations: np.ndarray, start: int) -> None:
+        norms = np.linalg.norm(orientations, axis=2)
         bad = np.any(np.abs(norms - 1.0) > _QUATERNION_NORM_TOLERANCE, axis=1)
         if bad.any():
             k = int(np.argmax(bad))
@@ -430,12 +545,27 @@ class _Reader:
             raise self.error(
                 f"<orientation> of {SEGMENT_NAMES[seg]} is not a unit quaternion "
                 f"(norm {norms[k, seg]:.4g})",
-                int(indices[k]),
-                times_ms[k],
+                self.indices[start + k],
+                self.times_ms[start + k],
             )
+
+    def build(self) -> Take:
+        if not self.times_ms:
+            raise self.error('no motion frames (type="normal")')
+        times_ms = np.asarray(self.times_ms)
+        indices = np.asarray(self.indices)
+        n = times_ms.size
+        version = self.mvnx_version
+        if version is None:
+            version = 3 if self.points_tag == "pos_s" else 4
+        v3 = version <= 3
+        arrays: dict[str, np.ndarray] = {}
+        order = sorted(self.columns, key=lambda name: name != "orientation")
+        for name in order:  # orientations first: a bad quaternion is reported before the rest
+            arrays[name] = self._assemble(self.columns.pop(name), n, v3)
         contacts = None
         if "footContacts" in arrays:
-            raw = arrays["footContacts"]
+            raw = arrays.pop("footContacts")
             bad = ~np.all((raw == 0.0) | (raw == 1.0), axis=1)
             if bad.any():
                 k = int(np.argmax(bad))
@@ -445,22 +575,19 @@ class _Reader:
             contacts = raw.astype(bool)
         com = com_velocity = com_acceleration = None
         if "centerOfMass" in arrays:
-            com_all = arrays["centerOfMass"]
-            com = com_all[:, 0:3]
+            com_all = arrays.pop("centerOfMass")
+            com = np.ascontiguousarray(com_all[:, 0:3])
             if com_all.shape[1] == 9:
-                com_velocity, com_acceleration = com_all[:, 3:6], com_all[:, 6:9]
+                com_velocity = np.ascontiguousarray(com_all[:, 3:6])
+                com_acceleration = np.ascontiguousarray(com_all[:, 6:9])
+            del com_all
         rate = self.frame_rate
         if rate is None:
             if n < 2:
                 raise self.error("<subject frameRate> missing and only one frame to infer it")
             rate = float(1000.0 / np.median(np.diff(times_ms)))
-        version = self.mvnx_version
-        if version is None:
-            version = 3 if self.points_tag == "pos_s" else 4
-        orientations = arrays["orientation"]
         calibration = self.calibration
-        if version <= 3:
-            orientations = _v3_to_v4_frames(orientations)
+        if v3:
             calibration = {
                 name: CalibrationPose(pose.positions, _v3_to_v4_frames(pose.orientations))
                 for name, pose in calibration.items()
@@ -481,7 +608,7 @@ class _Reader:
             frame_rate=rate,
             times=times_ms / 1000.0,
             positions=arrays["position"],
-            orientations=orientations,
+            orientations=arrays["orientation"],
             joint_angles=arrays.get("jointAngle"),
             com=com,
             foot_contacts=contacts,
@@ -499,6 +626,9 @@ class _Reader:
         )
 
 
+_UNSEEN = object()
+
+
 def _v3_to_v4_frames(orientations_wxyz: np.ndarray) -> np.ndarray:
     """MVN 4.x (MVNX v3) writes arm segments in their ISB frames, ``R_v3 = R_v4 C``; undo it.
 
@@ -508,62 +638,121 @@ def _v3_to_v4_frames(orientations_wxyz: np.ndarray) -> np.ndarray:
     return rotations.multiply(orientations_wxyz, rotations.conjugate(ISB_OFFSETS_WXYZ))
 
 
+def _open(path: Path):
+    """The file as a binary stream, decompressed if it is gzip (by its first bytes)."""
+    try:
+        source = open(path, "rb")  # noqa: SIM115 - the caller closes it
+        magic = source.read(2)
+        source.seek(0)
+    except OSError as exc:
+        raise MvnxError(path, f"cannot open: {exc.strerror or exc}") from None
+    if magic == _GZIP_MAGIC:
+        return gzip.GzipFile(fileobj=source, mode="rb"), source
+    return source, source
+
+
 def read_mvnx(path: str | os.PathLike) -> Take:
-    """Read an MVNX (v3 or v4) file into a :class:`Take`.
+    """Read an MVNX (v3 or v4) file, plain or gzip-compressed (``.mvnx.gz``), into a :class:`Take`.
 
     Only ``type="normal"`` frames become motion frames; the other frames (calibration poses) go
-    to ``Take.calibration`` under their type name. Joint angles are converted to radians. The
-    file's segments and joints are reordered into MVN order (``SEGMENT_NAMES``, ``JOINT_NAMES``),
-    so files with extra segments (props) read too. MVNX v3 arm orientations are converted to the
-    MVN 2018+ segment frames (see :func:`_v3_to_v4_frames`), so all takes share one convention.
+    to ``Take.calibration`` under their type name (a take may have none, e.g. an excerpt that
+    starts mid-motion). Joint angles are converted to radians. The file's segments and joints are
+    reordered into MVN order (``SEGMENT_NAMES``, ``JOINT_NAMES``): props (extra ``<segment>`` s
+    after the body in ``<segments>``, their values in every per-segment element) are dropped.
+    MVN 2019+ finger tracking (``<fingerTrackingSegments>``, ``<fingerTrackingJoints>`` and the
+    ``...FingersLeft``/``...FingersRight`` frame elements), sensor and ergonomic elements, and
+    any other unknown element are skipped. MVNX v3 arm orientations are converted to the MVN
+    2018+ segment frames (see :func:`_v3_to_v4_frames`), so all takes share one convention.
+
+    Memory is the output arrays plus one block of frames: the XML tree is never held.
 
     Raises:
-        MvnxError: the file cannot be opened, is not MVNX, is truncated or malformed XML, or has
-            missing, inconsistent, miscounted or non-finite values. The message names the file
-            and, where known, the frame (its ``index`` attribute) and time.
+        MvnxError: the file cannot be opened, is not MVNX, is truncated (plain or gzip) or
+            malformed XML, or has missing, inconsistent, miscounted or non-finite values. The
+            message names the file and, where known, the frame (its ``index`` attribute) and
+            time, or the line of the XML error.
     """
     path = Path(path)
     reader = _Reader(path)
+    stream, raw = _open(path)
     try:
-        source = open(path, "rb")  # noqa: SIM115 - closed in finally; iterparse needs the handle
-    except OSError as exc:
-        raise MvnxError(path, f"cannot open: {exc.strerror or exc}") from None
-    depth_frames = None
-    try:
-        events = ET.iterparse(source, events=("start", "end"))
+        events = etree.iterparse(
+            stream,
+            events=("start", "end"),
+            tag=_EVENT_TAGS,
+            resolve_entities=False,
+            no_network=True,
+            remove_comments=True,
+            remove_pis=True,
+        )
         root_seen = False
         for event, elem in events:
+            if not root_seen:
+                root = elem.getroottree().getroot()
+                reader.on_root(root.tag, root.get("version"))
+                root_seen = True
             tag = _local(elem.tag)
             if event == "start":
-                if not root_seen:
-                    reader.on_root(elem)
-                    root_seen = True
-                elif tag == "subject":
+                if tag == "frame":
+                    continue
+                if tag == "subject":
                     reader.on_subject(elem)
                 elif tag == "frames":
                     reader.on_frames(elem)
-                    depth_frames = elem
                 continue
             if tag == "frame":
                 reader.on_frame(elem)
-                # Drop the converted frame from the tree: memory stays one frame of XML.
-                if depth_frames is not None:
-                    depth_frames.remove(elem)
+                # Drop the converted frame and any before it: memory stays one frame of XML.
                 elem.clear()
+                parent = elem.getparent()
+                while elem.getprevious() is not None:
+                    del parent[0]
             elif tag == "segment":
-                reader.on_segment(elem)
+                # Only the body and props of <segments>; finger segments are listed elsewhere.
+                if _in_subject_list(elem, "segments"):
+                    reader.on_segment(elem)
                 elem.clear()
             elif tag == "joint":
-                reader.on_joint(elem)
+                if _in_subject_list(elem, "joints"):
+                    reader.on_joint(elem)
             elif tag == "mvn":
                 reader.meta["mvn_version"] = elem.get("version", "")
                 reader.meta["mvn_build"] = elem.get("build", "")
             elif tag == "comment" and not reader.meta.get("comment"):
                 reader.meta["comment"] = (elem.text or "").strip()
-    except ET.ParseError as exc:
-        index, time_ms = reader.last_frame
-        after = "" if index is None else f" after frame {index} (time {time_ms:g} ms)"
-        raise MvnxError(path, f"truncated or malformed XML{after}: {exc}") from None
+        if not root_seen:
+            root = events.root
+            reader.on_root(root.tag, root.get("version"))
+    except etree.XMLSyntaxError as exc:
+        message = f"truncated or malformed XML{_after(reader)}: {_xml_error(exc)}"
+        raise MvnxError(path, message) from None
+    except (EOFError, gzip.BadGzipFile, zlib.error) as exc:
+        raise MvnxError(path, f"truncated or corrupt gzip data{_after(reader)}: {exc}") from None
+    except OSError as exc:
+        raise MvnxError(path, f"cannot read: {exc.strerror or exc}") from None
     finally:
-        source.close()
+        stream.close()
+        raw.close()
     return reader.build()
+
+
+def _in_subject_list(elem, name: str) -> bool:
+    """``elem`` is a child of ``<subject><name>`` (not of ``<fingerTrackingSegments>`` etc.)."""
+    parent = elem.getparent()
+    if parent is None or _local(parent.tag) != name:
+        return False
+    grandparent = parent.getparent()
+    return grandparent is not None and _local(grandparent.tag) == "subject"
+
+
+def _after(reader: _Reader) -> str:
+    index, time_ms = reader.last_frame
+    return "" if index is None else f" after frame {index} (time {time_ms:g} ms)"
+
+
+def _xml_error(exc: etree.XMLSyntaxError) -> str:
+    message = (exc.msg or str(exc)).strip()
+    line = exc.lineno
+    if line and f"line {line}" not in message:
+        message += f" (line {line})"
+    return message
