@@ -86,6 +86,7 @@ def main(args: argparse.Namespace) -> int:
 
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.evaluation.takes import resolve_takes
+    from nao_imitation_env.human.mvnx import take_name
 
     speeds = parse_speeds(args.speeds)
     if args.seeds < 1:
@@ -104,7 +105,7 @@ def main(args: argparse.Namespace) -> int:
             speed,
             seed,
             args.policy,
-            None if args.no_plots else str(out / episode_plot_name(take.stem, speed, seed)),
+            None if args.no_plots else str(out / episode_plot_name(take_name(take), speed, seed)),
             args.rate,
         )
         for take in takes

@@ -82,7 +82,7 @@ Every step (and ``reset``) with this tick's values under DESIGN.md's metric name
 not available): ``hand_error_mm``, ``foot_error_mm`` (swing foot, single support only),
 ``joint_rmse_deg``, ``com_error_mm``, ``zmp_margin_mm`` (the episode reports its minimum as
 ``zmp_margin_min_mm``); the episode so far:
-``fell``, ``fall_time_s``, ``limit_violations``; and ``take`` (file stem), ``speed``,
+``fell``, ``fall_time_s``, ``limit_violations``; and ``take`` (its name), ``speed``,
 ``sim_seed``, ``reward_terms``. At the last step also ``episode_metrics``: the episode's full
 ``report.json`` record (``policy`` = ``"env"``), the same as ``run_episode`` gives; its
 ``step_ms_median`` and ``step_ms_p99`` are compute times, the only values that are not
@@ -122,7 +122,7 @@ from nao_imitation_env.envs.observation import (
 from nao_imitation_env.evaluation.episode import ClosedLoop, EpisodeConfig, _metric_targets
 from nao_imitation_env.evaluation.metrics import measured_support_polygon
 from nao_imitation_env.evaluation.takes import TakeNotFoundError, bundled_takes, resolve_takes
-from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.human.mvnx import read_mvnx, take_name
 from nao_imitation_env.human.source import MAX_SPEED, MIN_SPEED
 from nao_imitation_env.robot.model import NaoModel
 
@@ -262,7 +262,7 @@ class NaoImitationEnv(gym.Env):
         reward = float(sum(terms.values()))
         info = self._info(tick, terms)
         if terminated or truncated:
-            info["episode_metrics"] = loop.result(self._take_path.stem, "env")
+            info["episode_metrics"] = loop.result(take_name(self._take_path), "env")
         return obs, reward, terminated, truncated, info
 
     def render(self):
@@ -355,7 +355,7 @@ class NaoImitationEnv(gym.Env):
             "fell": metrics.fell,
             "fall_time_s": metrics.fall_time_s,
             "limit_violations": metrics.limit_violations,
-            "take": self._take_path.stem,
+            "take": take_name(self._take_path),
             "speed": self.loop.speed,
             "sim_seed": self._sim_seed,
             "reward_terms": terms,

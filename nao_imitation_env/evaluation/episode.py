@@ -38,7 +38,7 @@ from nao_imitation_env.balance.phase import SupportPhase
 from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
 from nao_imitation_env.evaluation.metrics import EpisodeMetrics
 from nao_imitation_env.human.frame import HumanFrame
-from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.human.mvnx import read_mvnx, take_name
 from nao_imitation_env.human.source import TakeSource, holding_start_pose
 from nao_imitation_env.human.take import Take
 from nao_imitation_env.robot.model import NaoModel
@@ -273,7 +273,8 @@ def run_episode(
     result`).
 
     Args:
-        take_path: an MVNX file; its stem names the episode.
+        take_path: an MVNX file (``.mvnx`` or ``.mvnx.gz``); its :func:`take_name` names the
+            episode.
         speed: playback speed (0.5 to 3).
         seed: seed of the start offsets, pushes and sensor noise.
         policy: None (the analytic controller), a path to a trained SB3 policy, or a callable
@@ -304,14 +305,14 @@ def run_episode(
             loop.tick(residual)
             if on_tick is not None:
                 on_tick(loop)
-        record = loop.result(take_path.stem, policy_name)
+        record = loop.result(take_name(take_path), policy_name)
         if plot_path is not None:
             from nao_imitation_env.evaluation.plots import plot_episode
 
             plot_episode(
                 loop.metrics.trace.arrays(),
                 plot_path,
-                title=f"{take_path.stem} at {speed:g}x, seed {seed}",
+                title=f"{take_name(take_path)} at {speed:g}x, seed {seed}",
                 fall_time_s=record["fall_time_s"],
             )
         return record

@@ -7,6 +7,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from nao_imitation_env.errors import NaoImitationError
+from nao_imitation_env.human.mvnx import is_take_file
 from nao_imitation_env.robot.constants import MODELS_DIR
 
 #: The project's own synthetic takes (``mocap/demo``, next to ``models/``).
@@ -25,13 +26,14 @@ def bundled_takes() -> list[Path]:
 
 
 def resolve_takes(names: Iterable[str | os.PathLike]) -> list[Path]:
-    """MVNX files from file and folder names (a folder stands for its ``*.mvnx``), in order,
+    """MVNX files from file and folder names (a folder stands for its ``*.mvnx`` and
+    ``*.mvnx.gz``), in order,
     without duplicates. Raises :class:`TakeNotFoundError` naming the first bad entry."""
     out: list[Path] = []
     for name in names:
         path = Path(name)
         if path.is_dir():
-            found = sorted(path.glob("*.mvnx"))
+            found = sorted(p for p in path.iterdir() if p.is_file() and is_take_file(p))
             if not found:
                 raise TakeNotFoundError(f"{path}: folder has no .mvnx takes")
         elif path.is_file():

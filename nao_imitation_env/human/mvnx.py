@@ -376,7 +376,7 @@ class _Reader:
                 time_ms,
             )
         if not count:
-            self._first_frame(elem)
+            self._first_frame(elem, index, time_ms)
         row = self.row
         if row == self.block_frames:
             frames = min(_MAX_BLOCK_FRAMES, max(_MIN_BLOCK_FRAMES, count // 4))
@@ -406,7 +406,7 @@ class _Reader:
         self.times_ms.append(time_ms)
         self.indices.append(index)
 
-    def _first_frame(self, elem) -> None:
+    def _first_frame(self, elem, index, time_ms) -> None:
         """Columns for the elements of the first motion frame, in file order."""
         names = []
         for child in elem:
@@ -433,6 +433,9 @@ class _Reader:
                 width = spec.width
             self.columns[name] = self.by_tag[child.tag] = _Column(name, spec, width)
         self.frame_elements = tuple(names)
+        for name in _REQUIRED:
+            if name not in self.columns:
+                raise self.error(f"<{name}> is missing", index, time_ms)
 
     def _column_of(self, tag, index, time_ms) -> _Column | None:
         """A tag not met in the first frame (or not an element): ignored unless it is a field."""
@@ -686,6 +689,7 @@ def read_mvnx(path: str | os.PathLike) -> Take:
             remove_pis=True,
         )
         root_seen = False
+        in_frames = False  # only the <frame>s of <frames> are frames
         for event, elem in events:
             if not root_seen:
                 root = elem.getroottree().getroot()
@@ -699,9 +703,11 @@ def read_mvnx(path: str | os.PathLike) -> Take:
                     reader.on_subject(elem)
                 elif tag == "frames":
                     reader.on_frames(elem)
+                    in_frames = True
                 continue
             if tag == "frame":
-                reader.on_frame(elem)
+                if in_frames:
+                    reader.on_frame(elem)
                 # Drop the converted frame and any before it: memory stays one frame of XML.
                 elem.clear()
                 parent = elem.getparent()
@@ -715,6 +721,8 @@ def read_mvnx(path: str | os.PathLike) -> Take:
             elif tag == "joint":
                 if _in_subject_list(elem, "joints"):
                     reader.on_joint(elem)
+            elif tag == "frames":
+                in_frames = False
             elif tag == "mvn":
                 reader.meta["mvn_version"] = elem.get("version", "")
                 reader.meta["mvn_build"] = elem.get("build", "")
