@@ -67,7 +67,15 @@ class ListenerStats:
         rejected_character: datagrams of another character id.
         ignored: valid datagrams of types this listener does not use (01, 21, 22, 25, ...).
         restarts: times the sender restarted (a new stream was accepted).
+        accepted: datagrams of complete samples that were used (a pose published, joint angles
+            or a CoM taken in).
+        discarded: datagrams of samples dropped before they were complete, or complete but
+            unusable (the samples count in ``incomplete``), or whose parts disagree.
+        pending: datagrams waiting now for the rest of their sample (a level, not a count).
         last_error: the message of the last malformed datagram or sample.
+
+    Every datagram received is in exactly one of ``accepted``, ``discarded``, ``pending``,
+    ``duplicates``, ``stale``, ``rejected_*`` and ``ignored`` (:attr:`accounted`).
     """
 
     datagrams: int = 0
@@ -82,12 +90,23 @@ class ListenerStats:
     rejected_character: int = 0
     ignored: int = 0
     restarts: int = 0
+    accepted: int = 0
+    discarded: int = 0
+    pending: int = 0
     last_error: str | None = None
 
     @property
     def rejected(self) -> int:
         """Datagrams rejected: malformed, wrong sender or wrong character."""
         return self.rejected_malformed + self.rejected_sender + self.rejected_character
+
+    @property
+    def accounted(self) -> int:
+        """The sum of the exclusive datagram counters; equals :attr:`datagrams`."""
+        return (
+            self.accepted + self.discarded + self.pending + self.duplicates + self.stale
+            + self.rejected + self.ignored
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -135,6 +154,17 @@ class _Track:
     last_time_code_ms: int = 0
     last_accept_s: float = -np.inf
     pending: dict[int, _Partial] = field(default_factory=dict)
+
+
+def _same_sample(a: mxtp.Header, b: mxtp.Header) -> bool:
+    """Two datagrams' headers agree on what is common to all parts of one sample."""
+    return (
+        a.time_code_ms == b.time_code_ms
+        and a.body_segment_count == b.body_segment_count
+        and a.prop_count == b.prop_count
+        and a.finger_segment_count == b.finger_segment_count
+        and a.legacy == b.legacy
+    )
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -191,6 +221,9 @@ class StreamAssembler:
         self._reset_stream()
 
     def _reset_stream(self) -> None:
+        for track in getattr(self, "_tracks", {}).values():
+            for partial in track.pending.values():
+                self._discard(partial)
         self._tracks = {kind: _Track() for kind in _TRACKED_TYPES}
         self._joint_angles: tuple[int, np.ndarray] | None = None
         self._com: tuple[int, np.ndarray] | None = None
@@ -281,31 +314,40 @@ class StreamAssembler:
             partial = track.pending[counter] = _Partial()
             if len(track.pending) > self.max_pending_samples:
                 oldest = min(track.pending, key=lambda c: serial_diff(c, counter))
-                del track.pending[oldest]
+                self._discard(track.pending.pop(oldest))
                 self.stats.incomplete += 1
                 if oldest == counter:
+                    self.stats.discarded += 1
                     return None
         if header.datagram_index in partial.parts:
             self.stats.duplicates += 1
             return None
-        if header.is_last:
+        problem = None
+        if partial.parts and not _same_sample(next(iter(partial.parts.values())).header, header):
+            # A part whose header disagrees with the others (another sample's part under this
+            # counter): the parts cannot be told apart, so none of them is used.
+            problem = "has datagrams with different time codes or counts"
+        elif header.is_last:
             if partial.last_index is not None or max(partial.parts, default=-1) > (
                 header.datagram_index
             ):
-                del track.pending[counter]
-                self._malformed(f"sample {counter} has inconsistent datagram indices")
-                return None
-            partial.last_index = header.datagram_index
+                problem = "has inconsistent datagram indices"
         elif partial.last_index is not None and header.datagram_index > partial.last_index:
-            del track.pending[counter]
-            self._malformed(f"sample {counter} has a datagram after its last one")
+            problem = "has a datagram after its last one"
+        if problem is not None:
+            self._discard(track.pending.pop(counter))
+            self._malformed(f"sample {counter} {problem}")
             return None
+        if header.is_last:
+            partial.last_index = header.datagram_index
         partial.parts[header.datagram_index] = datagram
+        self.stats.pending += 1
         if not partial.complete():
             return None
         del track.pending[counter]
+        self.stats.pending -= len(partial.parts)
         for older in [c for c in track.pending if serial_diff(c, counter) < 0]:
-            del track.pending[older]
+            self._discard(track.pending.pop(older))
             self.stats.incomplete += 1
         previous = track.last
         track.last = counter
@@ -314,11 +356,19 @@ class StreamAssembler:
         parts = [partial.parts[i].message for i in range(len(partial.parts))]
         try:
             message = mxtp.concatenate(parts)
-            return self._complete(header.message_type, counter, partial, message, previous)
+            result = self._complete(header.message_type, counter, partial, message, previous)
         except mxtp.MxtpError as exc:
             self.stats.incomplete += 1
+            self.stats.discarded += len(parts)
             self.stats.last_error = f"sample {counter}: {exc}"
             return None
+        self.stats.accepted += len(parts)
+        return result
+
+    def _discard(self, partial: _Partial) -> None:
+        """Drop a partial sample's datagrams (they leave ``pending`` for ``discarded``)."""
+        self.stats.pending -= len(partial.parts)
+        self.stats.discarded += len(partial.parts)
 
     def _malformed(self, message: str) -> None:
         self.stats.rejected_malformed += 1
