@@ -106,3 +106,32 @@ def test_every_datagram_is_in_exactly_one_counter(take):
     assert (stats.rejected_malformed, stats.ignored, stats.incomplete) == (1, 1, 1)
     assert stats.accounted == stats.datagrams == 11
     np.testing.assert_array_equal(assembler.latest.frame.sample, 1)
+
+
+@pytest.mark.parametrize("jump", [500, 2**20, 3_000_000_000])
+def test_one_datagram_far_ahead_does_not_take_the_stream_away(take, jump):
+    """Found by the fuzzer: a header bit flip that moved one pose's counter ahead was taken at
+    once, and every real datagram after it was stale (up to 1000 samples, or until a restart)."""
+    now = [0.0]
+    assembler = StreamAssembler(clock=lambda: now[0])
+    published = []
+
+    def feed(data: bytes) -> None:
+        now[0] += 1.0 / 720.0
+        sample = assembler.feed(data)
+        if sample is not None and (not published or published[-1] != sample.frame.sample):
+            published.append(sample.frame.sample)
+
+    for sample in range(10):
+        for data in mxtp_fuzz.sample_datagrams(take, sample):
+            feed(data)
+    for part in mxtp_fuzz.sample_datagrams(take, 10)[:3]:
+        forged = bytearray(part)
+        forged[6:10] = ((10 + jump) % 2**32).to_bytes(4, "big")
+        feed(bytes(forged))
+    for sample in range(10, 30):
+        for data in mxtp_fuzz.sample_datagrams(take, sample):
+            feed(data)
+    assert published == list(range(30))
+    assert assembler.stats.restarts == 0 and assembler.stats.stale == 3
+    assert assembler.stats.accounted == assembler.stats.datagrams

@@ -324,14 +324,15 @@ def test_sample_counter_wrap_around_is_just_the_next_sample(stream):
 
 def test_a_sender_restarting_at_a_higher_counter_is_a_restart_not_a_loss(stream):
     listener, sender, published = stream
-    for sample in (3_000_000_000, 3_000_000_001, 7, 8):  # 7 is 1.29e9 "newer" modulo 2^32
+    for sample in (3_000_000_000, 3_000_000_001):
         sender.send(*datagrams(sample))
     delivered(listener, sender)
+    last = send_new_stream_until_accepted(listener, sender, first_sample=7)  # 1.29e9 "newer"
     stats = listener.stats()
-    assert published == [3_000_000_000, 3_000_000_001, 7, 8]
+    assert published[:2] == [3_000_000_000, 3_000_000_001] and published[-1] == last
     assert (stats.restarts, stats.lost, stats.stale) == (1, 0, 0)
     assert listener.latest_sample().stream == 1
-    assert_frame_is(listener.latest(), 8, joints_of=8, com_of=8)
+    assert_frame_is(listener.latest(), last, joints_of=last, com_of=last)
 
 
 def by_hand(kind: bytes, sample: int, body: bytes, items: int, legacy: bool, fingers=0) -> bytes:

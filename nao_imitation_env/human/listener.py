@@ -56,8 +56,8 @@ class ListenerStats:
         bytes: bytes received.
         samples: complete pose samples published as frames.
         lost: pose samples never seen: gaps in the pose sample counter (a sample that arrives
-            late, after a newer one, counts here and as ``stale``). A forward jump of
-            ``restart_jump_samples`` or more is a sender restart, not a loss.
+            late, after a newer one, counts here and as ``stale``). A forward jump of more than
+            ``max_skip_samples`` is a sender restart, not a loss.
         duplicates: datagrams of a sample already received.
         stale: datagrams of a sample older than the newest one of its type.
         incomplete: samples dropped before all their datagrams arrived, or complete samples
@@ -181,14 +181,16 @@ class StreamAssembler:
     ``restart_time_code_ms``. Such datagrams are held (bounded) until ``restart_guard_samples``
     distinct sample counters of the new stream have arrived and the old stream has been silent
     for ``restart_quiet_s``; then the state is reset and the held datagrams are replayed. A few
-    delayed or repeated old datagrams therefore never reset the stream. A pose counter that jumps
-    forward by ``restart_jump_samples`` or more is newer anyway and taken at once; it counts as a
-    restart (new stream), not as that many lost samples.
+    delayed or repeated old datagrams therefore never reset the stream. A counter more than
+    ``max_skip_samples`` ahead of the newest is held the same way: one corrupted or forged
+    datagram cannot move the stream ahead (which would make every real datagram stale), and a
+    sender that really jumped ahead is a new stream (a restart, not that many lost samples).
 
     Args:
         character_id: the character (avatar) to follow; datagrams of others are rejected.
         position_unit: unit the sender uses for type 02/24 positions ("m" default, or "cm").
         max_pending_samples: split samples kept waiting per type before the oldest is dropped.
+        max_skip_samples: the largest forward step of the sample counter taken at once.
         clock: monotonic clock in seconds.
     """
 
@@ -203,6 +205,7 @@ class StreamAssembler:
         restart_quiet_s: float = 0.1,
         max_pending_samples: int = 4,
         max_held_datagrams: int = 64,
+        max_skip_samples: int = 100,
         clock: Callable[[], float] = time.perf_counter,
     ):
         mxtp._metres_per(position_unit)  # validate now, not on the first datagram
@@ -214,6 +217,7 @@ class StreamAssembler:
         self.restart_quiet_s = restart_quiet_s
         self.max_pending_samples = max_pending_samples
         self.max_held_datagrams = max_held_datagrams
+        self.max_skip_samples = max_skip_samples
         self.clock = clock
         self.stats = ListenerStats()
         self.latest: StreamSample | None = None
@@ -254,11 +258,11 @@ class StreamAssembler:
         track = self._tracks[header.message_type]
         counter = header.sample_counter
         if track.last is not None:
-            behind = -serial_diff(counter, track.last)
-            if behind >= 0:
-                if self._looks_like_restart(header, behind, track):
+            ahead = serial_diff(counter, track.last)
+            if ahead <= 0 or ahead > self.max_skip_samples:
+                if ahead > 0 or self._looks_like_restart(header, -ahead, track):
                     return self._hold(datagram)
-                if behind == 0:
+                if ahead == 0:
                     self.stats.duplicates += 1
                 else:
                     self.stats.stale += 1
@@ -401,12 +405,7 @@ class StreamAssembler:
             return self.latest
         positions, orientations = mxtp.body_pose(message)
         if previous is not None:
-            gap = serial_diff(counter, previous) - 1
-            if gap >= self.restart_jump_samples:  # a sender restarted at a higher counter
-                self._stream += 1
-                self.stats.restarts += 1
-            else:
-                self.stats.lost += max(gap, 0)
+            self.stats.lost += max(serial_diff(counter, previous) - 1, 0)
         self.stats.samples += 1
         ja, com = self._joint_angles, self._com
         frame = HumanFrame(
