@@ -7,6 +7,8 @@ digits form an integer ``m < 2^53`` and whose decimal exponent ``E`` has ``|E| <
 the same double as ``float(token)`` and ``np.fromstring`` give (Clinger's fast path). Any other
 text (more digits, other exponents, ``nan``, ``inf``, a stray character) is left to the general
 parser: :meth:`DecimalRows.parse` returns -1 for it and writes nothing the caller may keep.
+
+:func:`scan_frame` does this for every child element of one MVNX frame in one call.
 """
 
 from cpython.unicode cimport PyUnicode_AsUTF8AndSize
@@ -33,9 +35,13 @@ cdef class DecimalRows:
     cdef double* _data
     cdef Py_ssize_t _rows
     cdef readonly Py_ssize_t width
+    cdef public int slot  # 0..63, distinct per element of a frame (see scan_frame)
 
-    def __init__(self, Py_ssize_t width):
+    def __init__(self, Py_ssize_t width, int slot=0):
+        if not 0 <= slot < 64:
+            raise ValueError(f"slot must be 0..63, got {slot}")
         self.width = width
+        self.slot = slot
         self._array = None
         self._data = NULL
         self._rows = 0
@@ -58,6 +64,42 @@ cdef class DecimalRows:
             raise IndexError(f"row {row} outside the bound array of {self._rows} rows")
         s = PyUnicode_AsUTF8AndSize(text, &size)
         return _parse(s, size, self._data + row * self.width, self.width)
+
+
+_ABSENT = object()
+
+
+def scan_frame(frame, dict rows_by_tag, Py_ssize_t row, Py_ssize_t expected):
+    """Parse the text of each child of ``frame`` (an element) whose tag maps to a
+    :class:`DecimalRows` in ``rows_by_tag`` into row ``row``; tags mapped to None are skipped.
+
+    Returns True if ``expected`` distinct elements were parsed, each exactly its width of
+    numbers on the fast path; False on anything else (an unmapped tag, a repeated or missing
+    element, other text), and the caller redoes the frame with its checks and messages.
+    """
+    cdef DecimalRows rows
+    cdef Py_ssize_t seen = 0, size
+    cdef unsigned long long mask = 0, bit
+    cdef const char* s
+    for child in frame:
+        found = rows_by_tag.get(child.tag, _ABSENT)
+        if found is None:
+            continue
+        if found is _ABSENT:
+            return False
+        rows = <DecimalRows>found
+        bit = 1ULL << rows.slot
+        if mask & bit or row < 0 or row >= rows._rows:
+            return False
+        mask |= bit
+        text = child.text
+        if type(text) is not str:
+            return False
+        s = PyUnicode_AsUTF8AndSize(text, &size)
+        if _parse(s, size, rows._data + row * rows.width, rows.width) != rows.width:
+            return False
+        seen += 1
+    return seen == expected
 
 
 cdef Py_ssize_t _parse(const char* s, Py_ssize_t size, double* out, Py_ssize_t limit) nogil:

@@ -41,7 +41,7 @@ from lxml import etree
 
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.human import rotations
-from nao_imitation_env.human.decimals import DecimalRows
+from nao_imitation_env.human.decimals import DecimalRows, scan_frame
 from nao_imitation_env.human.joint_angles import ISB_OFFSETS_WXYZ
 from nao_imitation_env.human.segments import (
     JOINT_NAME_ALIASES,
@@ -177,11 +177,11 @@ def is_take_file(path: str | os.PathLike) -> bool:
 class _Column:
     """The values of one per-frame element, parsed block by block into float64 rows."""
 
-    def __init__(self, name: str, spec: _Field, width: int):
+    def __init__(self, name: str, spec: _Field, width: int, slot: int):
         self.name = name
         self.spec = spec
         self.width = width
-        self.rows = DecimalRows(width)
+        self.rows = DecimalRows(width, slot)
         self.blocks: list[np.ndarray] = []
         self.last_frame = -1  # number of the motion frame that last had this element
 
@@ -211,6 +211,7 @@ class _Reader:
         self.indices: list[int] = []
         self.columns: dict[str, _Column] = {}  # MVNX element name -> column, first-frame order
         self.by_tag: dict[str, _Column | None] = {}  # qualified tag -> column (None: not read)
+        self.rows_by_tag: dict[str, DecimalRows | None] = {}  # the same, for scan_frame
         self.com_width: int | None = None
         self.layout_ready = False
         self.last_frame: tuple[int | None, float | None] = (None, None)
@@ -384,6 +385,14 @@ class _Reader:
                 column.new_block(frames)
             self.block_frames = frames
             row = 0
+        if not scan_frame(elem, self.rows_by_tag, row, len(self.columns)):
+            self._checked_frame(elem, row, count, index, time_ms)
+        self.row = row + 1
+        self.times_ms.append(time_ms)
+        self.indices.append(index)
+
+    def _checked_frame(self, elem, row: int, count: int, index, time_ms) -> None:
+        """The frame element by element, with every check (what scan_frame leaves over)."""
         by_tag = self.by_tag
         seen = 0
         for child in elem:
@@ -402,9 +411,6 @@ class _Reader:
                 self._slow_values(column, text, row, index, time_ms)
         if seen != len(self.columns):
             self._missing_elements(count, index, time_ms)
-        self.row = row + 1
-        self.times_ms.append(time_ms)
-        self.indices.append(index)
 
     def _first_frame(self, elem, index, time_ms) -> None:
         """Columns for the elements of the first motion frame, in file order."""
@@ -417,6 +423,7 @@ class _Reader:
             spec = _FIELDS.get(name)
             if spec is None or name in self.columns:
                 self.by_tag.setdefault(child.tag, None)
+                self.rows_by_tag.setdefault(child.tag, None)
                 continue  # a repeated element is reported by the frame loop
             if spec.per == "segment":
                 width = self.n_seg * spec.width
@@ -431,7 +438,9 @@ class _Reader:
                 width = self.com_width = size if size in (3, 9) else 3
             else:
                 width = spec.width
-            self.columns[name] = self.by_tag[child.tag] = _Column(name, spec, width)
+            column = _Column(name, spec, width, slot=len(self.columns))
+            self.columns[name] = self.by_tag[child.tag] = column
+            self.rows_by_tag[child.tag] = column.rows
         self.frame_elements = tuple(names)
         for name in _REQUIRED:
             if name not in self.columns:
@@ -447,6 +456,7 @@ class _Reader:
             raise self.error(f"<{name}> appears but the first frame has none", index, time_ms)
         if len(self.by_tag) < 4096:
             self.by_tag[tag] = column
+            self.rows_by_tag[tag] = None if column is None else column.rows
         return column
 
     def _slow_values(self, column: _Column, text, row: int, index, time_ms) -> None:
