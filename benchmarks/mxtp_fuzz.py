@@ -91,8 +91,13 @@ def random_bytes(rng: np.random.Generator, _: bytes) -> bytes:
 
 
 def random_payload(rng: np.random.Generator, clean: bytes) -> bytes:
-    """A plausible header (of a clean datagram) followed by random bytes."""
-    return clean[:24] + rng.bytes(int(rng.integers(0, 1200)))
+    """A plausible header (of a clean datagram) followed by random bytes; for a CoM header never
+    exactly 12 or 36 bytes: any finite floats there are a valid CoM, indistinguishable from a
+    real one (silent corruption, see the module docstring)."""
+    size = int(rng.integers(0, 1200))
+    if clean[4:6] == b"24" and size in (12, 36):
+        size += 1
+    return clean[:24] + rng.bytes(size)
 
 
 def flip_header_bits(rng: np.random.Generator, clean: bytes) -> bytes:

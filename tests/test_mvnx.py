@@ -457,5 +457,6 @@ def test_memory_stays_bounded_on_a_long_take(tmp_path, small_v4):
     tracemalloc.stop()
     assert take.num_frames == 10 * len(blocks)
     arrays = sum(getattr(take, f).nbytes for f in take.fields())
-    # The XML (sensor fields included) is never held: the peak is the output plus one frame.
+    # The XML (sensor fields included) is never held: the peak is the output plus one block of
+    # parsed rows (a quarter of the frames at most).
     assert peak < 1.5 * arrays + 2_000_000, (peak, arrays, size)
