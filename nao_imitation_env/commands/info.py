@@ -23,7 +23,7 @@ _ELEMENTS = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", metavar="FILE", help="MVNX recording (.mvnx)")
+    parser.add_argument("file", metavar="FILE", help="MVNX recording (.mvnx or .mvnx.gz)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 

@@ -16,7 +16,10 @@ HELP = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "take", nargs="?", default=None, help="MVNX file (default: mocap/demo/both_arms_raise.mvnx)"
+        "take",
+        nargs="?",
+        default=None,
+        help="MVNX file, .mvnx or .mvnx.gz (default: mocap/demo/both_arms_raise.mvnx)",
     )
     parser.add_argument("--speed", type=float, default=1.0, help="playback speed, 0.5 to 3")
     parser.add_argument("--seed", type=int, default=0, help="seed of start offsets, pushes, noise")
