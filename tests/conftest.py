@@ -26,3 +26,15 @@ def real_takes_dir() -> Path:
 @pytest.fixture(scope="session")
 def real_takes(real_takes_dir: Path) -> list[Path]:
     return sorted(real_takes_dir.glob("*.mvnx"))
+
+
+@pytest.fixture(scope="module")
+def standin():
+    """A stand-in NAO in its own process (``tests/standin_process.py``), one per test module.
+
+    Yields the :class:`StandinProcess`; ``standin.url`` is its ``tcp://127.0.0.1:PORT``.
+    """
+    from standin_process import StandinProcess
+
+    with StandinProcess() as process:
+        yield process

@@ -11,6 +11,7 @@ COMMANDS: dict[str, str] = {
     "evaluate": "evaluate",
     "stream": "stream",
     "listen": "listen",
+    "standin": "standin",
     "info": "info",
     "synth": "synth",
     "retarget": "retarget",

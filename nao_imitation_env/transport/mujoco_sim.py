@@ -31,14 +31,14 @@ from nao_imitation_env.control.state import JointCommand, RobotState
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.robot.constants import (
     FOOT_BODIES,
-    FSR_NAMES,
     HAND_SITES,
-    IMU_SITE,
     JOINT_NAMES,
     N_JOINTS,
     SOLE_SITES,
 )
 from nao_imitation_env.robot.model import NaoModel
+from nao_imitation_env.robot.sensors import SensorLayout, set_servo_stiffness
+from nao_imitation_env.robot.sensors import mj_id as _id
 
 #: Name of the floor geom in ``models/scene.xml``.
 FLOOR_GEOM = "floor"
@@ -186,20 +186,6 @@ class GroundTruth:
         )
 
 
-def _sensor_adr(model: mujoco.MjModel, name: str, dim: int) -> int:
-    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
-    if sid < 0 or model.sensor_dim[sid] != dim:
-        raise NaoImitationError(f"the MuJoCo model has no {dim}-D sensor {name!r}")
-    return int(model.sensor_adr[sid])
-
-
-def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
-    oid = mujoco.mj_name2id(model, kind, name)
-    if oid < 0:
-        raise NaoImitationError(f"the MuJoCo model has no {kind.name[6:].lower()} {name!r}")
-    return oid
-
-
 class MujocoTransport:
     """NAO in MuJoCo at a fixed control rate (see the module docstring).
 
@@ -266,20 +252,7 @@ class MujocoTransport:
     def _index_model(self) -> None:
         m = self.model
         obj = mujoco.mjtObj
-        self._jointpos_adr = np.array(
-            [_sensor_adr(m, f"jointpos_{name}", 1) for name in JOINT_NAMES], dtype=int
-        )
-        gyro = _sensor_adr(m, "imu_gyro", 3)
-        accel = _sensor_adr(m, "imu_accel", 3)
-        quat = _sensor_adr(m, "imu_quat", 4)
-        self._gyro = slice(gyro, gyro + 3)
-        self._accel = slice(accel, accel + 3)
-        self._quat = slice(quat, quat + 4)
-        self._fsr_adr = {
-            side: np.array([_sensor_adr(m, name, 1) for name in names], dtype=int)
-            for side, names in FSR_NAMES.items()
-        }
-        _id(m, obj.mjOBJ_SITE, IMU_SITE)
+        self._sensors = SensorLayout(m)
         self._torso_body = _id(m, obj.mjOBJ_BODY, TORSO_BODY)
         self._floor_geom = _id(m, obj.mjOBJ_GEOM, FLOOR_GEOM)
         self._hand_sites = np.array(
@@ -330,12 +303,12 @@ class MujocoTransport:
         """Encoders (24,), IMU quaternion/gyro/accelerometer, 8 FSRs, at the current tick."""
         self._check_open()
         self._forward()
-        s = self.data.sensordata
-        q = s[self._jointpos_adr]
-        gyro = s[self._gyro].copy()
-        accel = s[self._accel].copy()
-        fsr_l = s[self._fsr_adr["left"]]
-        fsr_r = s[self._fsr_adr["right"]]
+        d, sensors = self.data, self._sensors
+        q = sensors.q_rad(d)
+        gyro = sensors.gyro_rad_s(d)
+        accel = sensors.accel_m_s2(d)
+        fsr_l = sensors.fsr_n(d, "left")
+        fsr_r = sensors.fsr_n(d, "right")
         n = self.noise
         if n.any:
             rng = self._rng
@@ -352,7 +325,7 @@ class MujocoTransport:
         return RobotState(
             time_s=float(self.data.time),
             q_rad=q,
-            torso_quat_wxyz=s[self._quat].copy(),
+            torso_quat_wxyz=sensors.torso_quat_wxyz(d),
             gyro_torso_rad_s=gyro,
             accel_torso_m_s2=accel,
             fsr_left_n=fsr_l,
@@ -403,8 +376,7 @@ class MujocoTransport:
     def set_stiffness(self, stiffness: float) -> None:
         """Scale every servo's gain by ``stiffness`` (0..1), as NAOqi's joint stiffness does."""
         s = float(stiffness)
-        self.model.actuator_gainprm[:, 0] = self._kp * s
-        self.model.actuator_biasprm[:, 1] = -self._kp * s
+        set_servo_stiffness(self.model, self._kp, s)
         self._stiffness = s
 
     def apply_force(self, force_world_n: np.ndarray, body: str = TORSO_BODY) -> None:
