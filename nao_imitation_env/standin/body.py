@@ -58,6 +58,8 @@ GEAR_FRICTION_NM = 0.2
 TEMPERATURE_STIFFNESS_CAP = (1.0, 0.9, 0.7, 0.0)
 #: Joint temperature reported per status, deg C (NAO publishes no thresholds; plausible values).
 TEMPERATURE_C = (35.0, 65.0, 72.0, 80.0)
+#: Device cycles simulated by reset() before the robot is read.
+_SETTLE_CYCLES = 20
 #: The crouch NAO's rest() goes to: knees folded, feet flat (hip + knee + ankle = 0), arms in.
 CROUCH_RAD: dict[str, float] = {
     "HeadPitch": 0.0,
@@ -120,11 +122,14 @@ class SimulatedNao:
             crouch[JOINT_NAMES.index(name)] = value
         self.crouch_motor_rad = crouch[self.joint_of_motor]
         self._build_key_lists()
+        #: setAngles calls accepted (never reset: a test counts commands across resets).
+        self.set_angles_calls = 0
         self.reset()
 
     # -- state ---------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Standing in ``stand``, awake, full stiffness, no fall, no fault, battery 90 %."""
+        """Standing in ``stand`` (settled for 0.2 s), awake, full stiffness, no fall or fault,
+        battery 90 %."""
         with self.lock:
             m, d = self.model, self.data
             mujoco.mj_resetDataKeyframe(m, d, mj_id(m, mujoco.mjtObj.mjOBJ_KEY, STAND_KEYFRAME))
@@ -145,7 +150,8 @@ class SimulatedNao:
             d.ctrl[:] = self.command_rad
             self._apply_stiffness()
             mujoco.mj_forward(m, d)
-            self._publish()
+            for _ in range(_SETTLE_CYCLES):  # feet loaded, sensors steady before anyone reads
+                self.cycle()
 
     @property
     def time_s(self) -> float:

@@ -98,6 +98,7 @@ class ALMotion:
         if not 0.0 < fraction <= 1.0:
             raise RuntimeError(f"ALMotion::setAngles: fractionMaxSpeed {fraction} not in (0, 1]")
         self._body.set_targets(_by_motor(self._body, joints, values), fraction)
+        self._body.set_angles_calls += 1
 
     def getAngles(self, names, useSensors) -> list:  # noqa: N802, N803
         joints = resolve_joints("getAngles", names)
@@ -225,6 +226,10 @@ class StandIn:
         """A force (N, world) on the torso for ``duration`` s."""
         force = tuple(_number("push", "force", f) for f in (fx, fy, fz))
         self._body.push(force, _number("push", "duration", duration))
+
+    def setAnglesCount(self) -> int:  # noqa: N802
+        """How many setAngles calls ALMotion accepted since the start (for tests)."""
+        return int(self._body.set_angles_calls)
 
     def torsoHeight(self) -> float:  # noqa: N802
         """Height of the torso origin above the floor, m (ground truth, for tests)."""
