@@ -34,7 +34,7 @@ def standin():
 
     Yields the :class:`StandinProcess`; ``standin.url`` is its ``tcp://127.0.0.1:PORT``.
     """
-    from standin_process import StandinProcess
+    from nao_imitation_env.standin.process import StandinProcess
 
     with StandinProcess() as process:
         yield process

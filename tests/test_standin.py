@@ -11,11 +11,10 @@ import time
 
 import numpy as np
 import pytest
+import qi
 
-qi = pytest.importorskip("qi")
-
-from nao_imitation_env.robot import almemory as keys  # noqa: E402
-from nao_imitation_env.robot.constants import (  # noqa: E402
+from nao_imitation_env.robot import almemory as keys
+from nao_imitation_env.robot.constants import (
     HIP_YAW_PITCH_PAIR,
     JOINT_NAMES,
     TOTAL_MASS_KG,
@@ -211,7 +210,7 @@ def test_temperature_status_caps_stiffness(robot):
 
 
 def test_sigterm_stops_the_stand_in_cleanly():
-    from standin_process import StandinProcess
+    from nao_imitation_env.standin.process import StandinProcess
 
     process = StandinProcess().start()
     client = qi.Session()

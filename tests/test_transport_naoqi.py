@@ -13,20 +13,18 @@ import time
 
 import numpy as np
 import pytest
+import qi
 
-qi = pytest.importorskip("qi")
-
-from standin_process import StandinProcess  # noqa: E402
-
-from nao_imitation_env.control.state import JointCommand  # noqa: E402
-from nao_imitation_env.errors import NaoImitationError  # noqa: E402
-from nao_imitation_env.robot import almemory as keys  # noqa: E402
-from nao_imitation_env.robot.constants import (  # noqa: E402
+from nao_imitation_env.control.state import JointCommand
+from nao_imitation_env.errors import NaoImitationError
+from nao_imitation_env.robot import almemory as keys
+from nao_imitation_env.robot.constants import (
     JOINT_NAMES,
     TOTAL_MASS_KG,
     V_MAX_RAD_S,
 )
-from nao_imitation_env.transport.naoqi import (  # noqa: E402
+from nao_imitation_env.standin.process import StandinProcess
+from nao_imitation_env.transport.naoqi import (
     NaoqiTransport,
     RobotCommandError,
     RobotConnectionError,
@@ -258,5 +256,5 @@ def test_missing_qi_is_a_clear_error(monkeypatch):
 
 def test_the_keys_read_per_tick_are_one_list(transport):
     # 24 encoders, 9 IMU values, 8 FSRs, 24 temperature statuses, battery, fall flags.
-    assert len(transport._keys) == 24 + 9 + 8 + 24 + 1 + 3
-    assert keys.FALLING_KEY in transport._keys and keys.HAS_FALLEN_KEY in transport._keys
+    assert len(transport.memory_keys) == 24 + 9 + 8 + 24 + 1 + 3
+    assert {keys.FALLING_KEY, keys.HAS_FALLEN_KEY} <= set(transport.memory_keys)

@@ -161,6 +161,11 @@ class NaoqiTransport:
         self._n_fixed = len(self._keys)
         self._fall_keys: list[str] = []
 
+    @property
+    def memory_keys(self) -> tuple[str, ...]:
+        """The ALMemory keys each read_state asks for, in order (the fall keys once connected)."""
+        return tuple(self._keys)
+
     # -- connection ----------------------------------------------------------------------------
     def connect(self) -> None:
         """Connect, check the sensors answer, wake the robot and ramp its stiffness up.
