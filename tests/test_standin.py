@@ -7,6 +7,9 @@ starts from ``StandIn.reset()`` (standing, awake, no fault).
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -20,6 +23,7 @@ from nao_imitation_env.robot.constants import (
     TOTAL_MASS_KG,
     V_MAX_RAD_S,
 )
+from nao_imitation_env.standin.process import PROJECT_ROOT, StandinProcess
 
 HEAD_YAW_CMD = keys.joint_key("HeadYaw", keys.POSITION_ACTUATOR)
 HEAD_YAW_POS = keys.joint_key("HeadYaw", keys.POSITION_SENSOR)
@@ -209,12 +213,28 @@ def test_temperature_status_caps_stiffness(robot):
         standin.setTemperatureStatus("LKneePitch", 4)
 
 
-def test_sigterm_stops_the_stand_in_cleanly():
-    from nao_imitation_env.standin.process import StandinProcess
-
+def test_sigterm_stops_the_stand_in_cleanly_and_libqi_stays_quiet():
     process = StandinProcess().start()
     client = qi.Session()
     client.connect(process.url)
     assert client.service("ALMotion").robotIsWakeUp()
     client.close()
     assert process.stop() == 0
+    assert process.stdout == "standin: stopped\n"
+    assert process.stderr == ""
+
+
+def test_a_port_in_use_is_one_clear_error_line(standin):
+    port = standin.url.rsplit(":", 1)[1]
+    result = subprocess.run(
+        [sys.executable, "-m", "nao_imitation_env.cli", "standin", "--port", port],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=dict(os.environ, PYTHONPATH=str(PROJECT_ROOT)),
+    )
+    assert result.returncode == 1
+    assert result.stderr == (
+        f"nao-imitate standin: error: cannot listen on tcp://127.0.0.1:{port}: "
+        "Address already in use\n"
+    )

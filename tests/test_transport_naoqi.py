@@ -219,6 +219,18 @@ def test_a_fall_raises_and_stops_every_further_command(transport, robot):
     assert "fell" in transport.close()
 
 
+def test_a_robot_lying_on_the_floor_is_refused_at_connect(standin, robot):
+    motion, memory, _ = robot
+    motion.setStiffnesses("Body", 0.0)
+    deadline = time.monotonic() + 5.0
+    while not memory.getData(keys.HAS_FALLEN_KEY) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    transport = NaoqiTransport(standin.url)
+    with pytest.raises(RobotFellError, match="not upright"):
+        transport.connect()
+    assert "nothing was sent" in transport.close()
+
+
 def test_hot_joint_warns_once_critical_joint_stops(transport, robot):
     _, _, standin = robot
     q = transport.read_state().q_rad.copy()

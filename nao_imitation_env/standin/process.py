@@ -37,6 +37,7 @@ class StandinProcess:
         self.startup_timeout_s = startup_timeout_s
         self.proc: subprocess.Popen | None = None
         self.url: str = ""
+        self.stdout = self.stderr = ""
 
     def start(self) -> StandinProcess:
         env = dict(os.environ, QI_LOG_LEVEL="silent", PYTHONUNBUFFERED="1")
@@ -70,19 +71,19 @@ class StandinProcess:
             self.proc.wait(timeout=10)
 
     def stop(self) -> int | None:
-        """SIGTERM (a clean stop), SIGKILL after 10 s; returns the exit status."""
+        """SIGTERM (a clean stop), SIGKILL after 10 s; returns the exit status.
+
+        What the process wrote afterwards is in :attr:`stdout` and :attr:`stderr`."""
         if self.proc is None:
             return None
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
-        for stream in (self.proc.stdout, self.proc.stderr):
-            if stream is not None:
-                stream.close()
+        try:
+            out, err = self.proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, err = self.proc.communicate(timeout=10)
+        self.stdout, self.stderr = out or "", err or ""
         return self.proc.returncode
 
     def _stop_and_collect(self) -> str:

@@ -7,6 +7,9 @@ connects to :attr:`StandinServer.url` exactly as it would to ``tcp://<nao-ip>:95
 from __future__ import annotations
 
 import os
+import re
+import socket
+import sys
 import threading
 
 from nao_imitation_env.errors import NaoImitationError
@@ -31,6 +34,44 @@ def import_qi():
     return qi
 
 
+def _os_reason(libqi_error: str) -> str:
+    """The system error inside libqi's multi-line listen error, else its last line."""
+    match = re.search(r"system:(\d+)", libqi_error)
+    if match:
+        return os.strerror(int(match.group(1)))
+    lines = [line.strip() for line in libqi_error.splitlines() if line.strip()]
+    return lines[-1] if lines else "unknown error"
+
+
+def _check_bindable(bind: str, port: int, url: str) -> None:
+    """Refuse an address in use or not of this machine before libqi tries it (libqi's own
+    errors are long, and it can crash while destroying a session that failed to listen)."""
+    try:
+        infos = socket.getaddrinfo(bind, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        raise StandinError(f"cannot listen on {url}: {exc.strerror}") from exc
+    family, _, _, _, address = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as libqi's acceptor
+        try:
+            probe.bind(address)
+        except OSError as exc:
+            raise StandinError(f"cannot listen on {url}: {exc.strerror}") from exc
+
+
+def _open_viewer(body: SimulatedNao):
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        raise StandinError("--viewer needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set)")
+    import mujoco.viewer
+
+    try:
+        return mujoco.viewer.launch_passive(body.model, body.data)
+    except Exception as exc:  # GLFW/OpenGL failures come as several exception types
+        raise StandinError(f"--viewer: cannot open MuJoCo's viewer: {exc}") from exc
+
+
 class StandinServer:
     """The stand-in NAO listening on ``tcp://<bind>:<port>`` (port 0: a free one).
 
@@ -44,18 +85,16 @@ class StandinServer:
         qi = import_qi()
         from nao_imitation_env.standin.services import ALMemory, ALMotion, StandIn
 
+        url = f"tcp://{bind}:{int(port)}"
+        _check_bindable(bind, int(port), url)
         self.body = SimulatedNao()
         self._stop = threading.Event()
-        self._viewer = None
-        if viewer:
-            import mujoco.viewer
-
-            self._viewer = mujoco.viewer.launch_passive(self.body.model, self.body.data)
+        self._viewer = _open_viewer(self.body) if viewer else None
         self.session = qi.Session()
         try:
-            self.session.listenStandalone(f"tcp://{bind}:{int(port)}")
+            self.session.listenStandalone(url)
         except RuntimeError as exc:
-            raise StandinError(f"cannot listen on tcp://{bind}:{port}: {exc}") from exc
+            raise StandinError(f"cannot listen on {url}: {_os_reason(str(exc))}") from exc
         tcp = [e for e in self.session.endpoints() if e.startswith("tcp://")]
         #: The address clients connect to.
         self.url: str = tcp[0] if tcp else f"tcp://{bind}:{port}"

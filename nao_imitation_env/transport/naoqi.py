@@ -42,6 +42,8 @@ FRACTION_MAX_SPEED = 1.0
 READ_TIMEOUT_S = 0.4
 #: Longest wait for wakeUp / rest, s.
 POSTURE_TIMEOUT_S = 20.0
+#: connect() refuses a robot whose torso is tilted more than this (lying, or being carried).
+UPRIGHT_TILT_DEG = 30.0
 #: Battery charge (0..1) under which each read warns once.
 LOW_BATTERY = 0.2
 #: The joints setAngles names: all but RHipYawPitch (one motor with LHipYawPitch).
@@ -150,6 +152,8 @@ class NaoqiTransport:
         self._battery_warned = False
         self._closed_with: str | None = None
         self._values: list = []
+        self._stale_fall_keys: set[str] = set()
+        self._first_read = True
         self._build_keys()
 
     def _build_keys(self) -> None:
@@ -174,6 +178,8 @@ class NaoqiTransport:
         ``connect_timeout_s``; RobotFellError if the robot reports it has fallen. With
         ``dry_run`` the robot is only read.
         """
+        if self._session is not None:
+            return
         qi = import_qi()
         deadline = time.monotonic() + self.connect_timeout_s
         session = qi.Session()
@@ -199,6 +205,12 @@ class NaoqiTransport:
         except RobotConnectionError:
             session.close()
             raise
+        self._check_upright()
+        # A robotHasFallen left over from an earlier fall (the robot since stood up) is not a
+        # new fall: during the run a fall is RobotIsFalling, or robotHasFallen turning true.
+        self._stale_fall_keys = {
+            k for k, v in zip(self._fall_keys, self._values[self._n_fixed :], strict=True) if v
+        } - {keys.FALLING_KEY, keys.FALLING_KEY_OLD}
         self._check_fall()
         if self.dry_run:
             return
@@ -226,6 +238,16 @@ class NaoqiTransport:
                 "the IMU by the controller only"
             )
         self._keys = self._keys[: self._n_fixed] + self._fall_keys
+
+    def _check_upright(self) -> None:
+        roll, pitch = float(self._values[24]), float(self._values[25])
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch)))))
+        if tilt > UPRIGHT_TILT_DEG:
+            self._stop("the robot is not upright")
+            raise RobotFellError(
+                f"{self.url}: the robot is not upright (torso tilted {tilt:.0f} deg): stand it up"
+                " before driving it"
+            )
 
     def _wake_and_stiffen(self) -> None:
         motion = self._motion
@@ -303,7 +325,9 @@ class NaoqiTransport:
         """
         values = self._read_values()
         t = time.monotonic()
-        self.warnings = []
+        # connect()'s warnings stay for the first read to report.
+        self.warnings = self.warnings if self._first_read else []
+        self._first_read = False
         self._values = values
         self._check_fall()
         self._check_health(values)
@@ -320,7 +344,13 @@ class NaoqiTransport:
 
     def _check_fall(self) -> None:
         flags = self._values[self._n_fixed :]
-        fallen = [k for k, v in zip(self._fall_keys, flags, strict=True) if v]
+        fallen = [
+            k
+            for k, v in zip(self._fall_keys, flags, strict=True)
+            if v and k not in self._stale_fall_keys
+        ]
+        # A stale flag that drops re-arms: the next rise is a fall.
+        self._stale_fall_keys &= {k for k, v in zip(self._fall_keys, flags, strict=True) if v}
         if fallen:
             self._stop("the robot fell")
             raise RobotFellError(
