@@ -31,8 +31,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nao_imitation_env.control.state import JointCommand  # noqa: E402
 from nao_imitation_env.robot.constants import JOINT_NAMES  # noqa: E402
+from nao_imitation_env.robot.libqi import import_qi  # noqa: E402
 from nao_imitation_env.standin.process import StandinProcess  # noqa: E402
-from nao_imitation_env.transport.naoqi import NaoqiTransport, import_qi  # noqa: E402
+from nao_imitation_env.transport.naoqi import NaoqiTransport  # noqa: E402
 
 
 def _timed(call, samples: int) -> np.ndarray:
@@ -47,7 +48,7 @@ def _timed(call, samples: int) -> np.ndarray:
 def measure(url: str, samples: int = 1000, ticks: int = 500) -> dict[str, np.ndarray]:
     """Seconds per call: ``set_angles_24`` (blocking) and ``get_list_data`` (the transport's
     keys), ``samples`` values each; ``transport_tick`` (read_state + send at 50 Hz), ``ticks``."""
-    qi = import_qi()
+    qi = import_qi("bench_naoqi")
     transport = NaoqiTransport(url, stiffness_ramp_s=0.1)
     transport.connect()
     session = qi.Session()

@@ -13,25 +13,12 @@ import sys
 import threading
 
 from nao_imitation_env.errors import NaoImitationError
+from nao_imitation_env.robot.libqi import import_qi
 from nao_imitation_env.standin.body import SimulatedNao
 
 
 class StandinError(NaoImitationError):
-    """The stand-in cannot serve (libqi missing, address in use, bad bind address)."""
-
-
-def import_qi():
-    """The ``qi`` module, quiet; StandinError saying how to install it when it is missing."""
-    os.environ.setdefault("QI_LOG_LEVEL", "silent")
-    try:
-        import qi
-    except ImportError as exc:
-        raise StandinError(
-            "the stand-in NAO needs libqi's Python package `qi`: pip install 'nao-imitation[robot]'"
-            " (CPython 3.10 to 3.12)"
-        ) from exc
-    qi.logging.setLevel(qi.logging.SILENT)
-    return qi
+    """The stand-in cannot serve (address in use or not of this machine, no display)."""
 
 
 def _os_reason(libqi_error: str) -> str:
@@ -82,7 +69,7 @@ class StandinServer:
     """
 
     def __init__(self, bind: str = "127.0.0.1", port: int = 9559, viewer: bool = False) -> None:
-        qi = import_qi()
+        qi = import_qi("the stand-in NAO")
         from nao_imitation_env.standin.services import ALMemory, ALMotion, StandIn
 
         url = f"tcp://{bind}:{int(port)}"

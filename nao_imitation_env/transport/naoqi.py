@@ -25,7 +25,6 @@ stiffness off) and says in one sentence what it did.
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 
@@ -35,6 +34,7 @@ from nao_imitation_env.control.state import JointCommand, RobotState
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.robot import almemory as keys
 from nao_imitation_env.robot.constants import JOINT_NAMES, N_JOINTS
+from nao_imitation_env.robot.libqi import import_qi
 
 #: fractionMaxSpeed of the streamed setAngles (see the module docstring).
 FRACTION_MAX_SPEED = 1.0
@@ -69,20 +69,6 @@ class RobotFaultError(NaoImitationError):
 
 class RobotCommandError(NaoImitationError, ValueError):
     """A command the transport refuses to send (wrong shape, NaN/inf); nothing was sent."""
-
-
-def import_qi():
-    """The ``qi`` module (libqi's Python bindings), with its logging silenced."""
-    os.environ.setdefault("QI_LOG_LEVEL", "silent")
-    try:
-        import qi
-    except ImportError as exc:
-        raise NaoImitationError(
-            "driving a NAO needs libqi's Python package `qi`: pip install 'nao-imitation[robot]'"
-            " (wheels for CPython 3.10 to 3.12)"
-        ) from exc
-    qi.logging.setLevel(qi.logging.SILENT)
-    return qi
 
 
 def _first_line(exc: BaseException | str) -> str:
@@ -180,11 +166,12 @@ class NaoqiTransport:
         """
         if self._session is not None:
             return
-        qi = import_qi()
+        qi = import_qi("driving a NAO")
         deadline = time.monotonic() + self.connect_timeout_s
         session = qi.Session()
         future = session.connect(self.url, _async=True)
-        if not future.wait(int(self.connect_timeout_s * 1000)) or not future.isFinished():
+        future.wait(int(self.connect_timeout_s * 1000))
+        if not future.isFinished():
             future.cancel()
             session.close()
             raise RobotConnectionError(
@@ -219,7 +206,8 @@ class NaoqiTransport:
     def _service(self, name: str, deadline: float):
         future = self._session.service(name, _async=True)
         wait_ms = max(1, int((deadline - time.monotonic()) * 1000))
-        if future.wait(wait_ms) and future.isFinished() and not future.hasError():
+        future.wait(wait_ms)
+        if future.isFinished() and not future.hasError():
             return future.value()
         error = _first_line(future.error()) if future.isFinished() else "no answer in time"
         raise RobotConnectionError(f"{self.url} has no usable {name} service: {error}")
@@ -251,6 +239,7 @@ class NaoqiTransport:
 
     def _wake_and_stiffen(self) -> None:
         motion = self._motion
+        self._commanded = True  # from here on the robot may be stiff: close() rests it
         try:
             if not motion.robotIsWakeUp():
                 self._wait(motion.wakeUp(_async=True), POSTURE_TIMEOUT_S, "wakeUp")
@@ -266,10 +255,10 @@ class NaoqiTransport:
         except RuntimeError as exc:
             raise self._lost_or(exc, "waking the robot") from exc
         self._stiffness = 1.0
-        self._commanded = True
 
     def _wait(self, future, timeout_s: float, what: str) -> None:
-        if not future.wait(int(timeout_s * 1000)) or not future.isFinished():
+        future.wait(int(timeout_s * 1000))
+        if not future.isFinished():
             raise RobotConnectionError(f"{self.url}: {what} did not finish within {timeout_s:g} s")
         if future.hasError():
             raise RuntimeError(future.error())
@@ -301,7 +290,8 @@ class NaoqiTransport:
             self._stop("the connection was lost")
             raise RobotDisconnectedError(f"lost the connection to {self.url}")
         future = self._memory.getListData(self._keys, _async=True)
-        if not future.wait(int(READ_TIMEOUT_S * 1000)) or not future.isFinished():
+        future.wait(int(READ_TIMEOUT_S * 1000))
+        if not future.isFinished():
             future.cancel()
             self._stop("the robot stopped answering")
             raise RobotDisconnectedError(
