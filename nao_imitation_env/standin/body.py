@@ -9,9 +9,11 @@ Each device cycle (:meth:`SimulatedNao.cycle`, :data:`DEVICE_PERIOD_S`):
 2. the commands go to the MuJoCo position servos, whose gains are scaled by each motor's
    stiffness (capped by its temperature status: 1 hot 0.9, 2 very hot 0.7, 3 critical 0);
 3. physics advances 10 ms;
-4. the fall manager looks at the torso tilt: beyond :data:`FALL_TILT_RAD` it raises
-   ``ALMotion/RobotIsFalling``, turns every stiffness to 0 and marks the robot not awake; once the
-   torso has come to rest (or after :data:`FALL_TIMEOUT_S`) the flag drops and
+4. the fall manager decides the robot is falling when its centre of mass leaves the hull of the
+   two soles by more than :data:`FALL_COM_MARGIN_M` (on the floor plane) or the torso tilts past
+   :data:`FALL_TILT_RAD`; a robot bending at the hips over its feet is not falling. It then
+   raises ``ALMotion/RobotIsFalling``, turns every stiffness to 0 and marks the robot not awake;
+   once the torso has come to rest (or after :data:`FALL_TIMEOUT_S`) the flag drops and
    ``robotHasFallen`` is raised (the fall manager watches an awake robot only: a resting robot
    does not "fall");
 5. the ALMemory view (:meth:`memory`) is rebuilt from the sensors, in NAOqi's keys and units.
@@ -30,6 +32,7 @@ import time
 import mujoco
 import numpy as np
 
+from nao_imitation_env.balance.support_polygon import SupportPolygon
 from nao_imitation_env.robot import almemory as keys
 from nao_imitation_env.robot.constants import (
     ACTUATOR_NAMES,
@@ -42,11 +45,14 @@ from nao_imitation_env.robot.constants import (
 )
 from nao_imitation_env.robot.model import NaoModel
 from nao_imitation_env.robot.sensors import SensorLayout, mj_id, set_servo_stiffness
+from nao_imitation_env.robot.soles import SOLE_GEOMS, sole_corners_xy
 
 #: NAO's DCM cycle, s.
 DEVICE_PERIOD_S = 0.01
-#: Torso tilt (from the vertical) at which the fall manager takes over.
-FALL_TILT_RAD = math.radians(35.0)
+#: The fall manager takes over when the CoM is this far outside the soles' hull, or the torso
+#: tilts this far from the vertical (the project's `fell` tilt).
+FALL_COM_MARGIN_M = 0.03
+FALL_TILT_RAD = math.radians(50.0)
 #: A fallen torso is at rest when its gyro stays below this for FALL_REST_S.
 FALL_REST_GYRO_RAD_S = 0.3
 FALL_REST_S = 0.3
@@ -115,6 +121,9 @@ class SimulatedNao:
         self.v_max_rad_s = V_MAX_RAD_S[self.joint_of_motor]
         self._kp = self.model.actuator_gainprm[:, 0].copy()
         self._torso = mj_id(self.model, mujoco.mjtObj.mjOBJ_BODY, "torso")
+        self._sole_geoms = [
+            mj_id(self.model, mujoco.mjtObj.mjOBJ_GEOM, SOLE_GEOMS[s]) for s in ("left", "right")
+        ]
         stand = nao.stand_joints_rad()
         self.stand_motor_rad = stand[self.joint_of_motor]
         crouch = stand.copy()
@@ -285,15 +294,22 @@ class SimulatedNao:
             return
         if not self.fall_manager_enabled or self.fallen or not self.awake:
             return
-        w, x, y, z = self.sensors.torso_quat_wxyz(self.data)
-        cos_tilt = 1.0 - 2.0 * (x * x + y * y)
-        if cos_tilt < math.cos(FALL_TILT_RAD):
+        if self._tipping():
             self.falling = True
             self.awake = False
             self._fall_start_s = t
             self._rest_since_s = math.nan
             self.stiffness[:] = 0.0
             self._apply_stiffness()
+
+    def _tipping(self) -> bool:
+        d = self.data
+        w, x, y, z = self.sensors.torso_quat_wxyz(d)
+        if 1.0 - 2.0 * (x * x + y * y) < math.cos(FALL_TILT_RAD):
+            return True
+        corners = np.vstack([sole_corners_xy(self.model, d, g) for g in self._sole_geoms])
+        com_xy = d.subtree_com[self._torso, 0:2]
+        return bool(SupportPolygon(corners).signed_distance(com_xy) < -FALL_COM_MARGIN_M)
 
     # -- ALMemory ------------------------------------------------------------------------------
     def _build_key_lists(self) -> None:

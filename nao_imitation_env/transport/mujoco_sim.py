@@ -39,13 +39,12 @@ from nao_imitation_env.robot.constants import (
 from nao_imitation_env.robot.model import NaoModel
 from nao_imitation_env.robot.sensors import SensorLayout, set_servo_stiffness
 from nao_imitation_env.robot.sensors import mj_id as _id
+from nao_imitation_env.robot.soles import SOLE_GEOMS, sole_corners_xy
 
 #: Name of the floor geom in ``models/scene.xml``.
 FLOOR_GEOM = "floor"
 #: Body the free joint moves (the NAOqi Torso frame).
 TORSO_BODY = "torso"
-#: Sole box geoms, one per foot (their corners are what touches the floor).
-SOLE_GEOMS: dict[str, str] = {"left": "l_sole_box", "right": "r_sole_box"}
 #: A foot whose contacts carry less than this normal force (N) does not count for the CoP.
 MIN_COP_FORCE_N = 1e-3
 #: Clearance (m) between the lowest sole corner and the floor after a randomised reset.
@@ -270,10 +269,6 @@ class MujocoTransport:
         self._ctrl_idx = np.asarray(self.nao.ctrl_joint_idx)
         self._hyp = (JOINT_NAMES.index("LHipYawPitch"), JOINT_NAMES.index("RHipYawPitch"))
         self._force6 = np.zeros(6)
-        #: Signs of the bottom-face corners of a box, counter-clockwise seen from above.
-        self._corner_signs = np.array(
-            [[-1.0, -1.0, -1.0], [1.0, -1.0, -1.0], [1.0, 1.0, -1.0], [-1.0, 1.0, -1.0]]
-        )
 
     # -- Transport protocol --------------------------------------------------------------------
     def reset(self, qpos_keyframe: str = "stand", seed: int | None = None) -> RobotState:
@@ -400,11 +395,7 @@ class MujocoTransport:
             rot = d.xmat[bid]
             foot_pose[k, 0:2] = d.xpos[bid, 0:2]
             foot_pose[k, 2] = math.atan2(float(rot[3]), float(rot[0]))
-            geom = self._sole_geoms[k]
-            rot_geom = d.geom_xmat[geom].reshape(3, 3)
-            # corner = centre + R (s * half), bottom face (s_z = -1), projected on the floor.
-            local = self._corner_signs * m.geom_size[geom]
-            corners[k] = (d.geom_xpos[geom] + local @ rot_geom.T)[:, 0:2]
+            corners[k] = sole_corners_xy(m, d, self._sole_geoms[k])
         force = np.zeros(2)
         moment = np.zeros((2, 2))
         others: list[str] = []
