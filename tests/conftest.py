@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+import nao_imitation_env  # noqa: F401  (before any test module imports pinocchio: libqi first)
+
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
