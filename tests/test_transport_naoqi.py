@@ -236,18 +236,30 @@ def test_hot_joint_warns_once_critical_joint_stops(transport, robot):
     q = transport.read_state().q_rad.copy()
     standin.setTemperatureStatus("LKneePitch", 2)
     time.sleep(0.05)
-    transport.read_state()
-    assert len(transport.warnings) == 1 and "LKneePitch" in transport.warnings[0]
-    transport.read_state()
-    assert transport.warnings == []  # only new warnings
+    warnings = []
+    for _ in range(12):  # two rounds of the 24 statuses, 4 a read
+        transport.read_state()
+        warnings += transport.warnings
+    assert len(warnings) == 1 and "LKneePitch" in warnings[0]
     standin.setTemperatureStatus("RAnklePitch", 3)
     time.sleep(0.05)
     with pytest.raises(RobotFaultError, match="RAnklePitch"):
-        transport.read_state()
+        for _ in range(6):
+            transport.read_state()
     count = standin.setAnglesCount()
     transport.send(JointCommand(0.0, q))
     assert standin.setAnglesCount() == count
     assert "rest" in transport.close()
+
+
+def test_a_critical_joint_is_refused_at_connect(standin, robot):
+    _, _, standin_service = robot
+    standin_service.setTemperatureStatus("HeadYaw", 3)
+    time.sleep(0.05)
+    transport = NaoqiTransport(standin.url)
+    with pytest.raises(RobotFaultError, match="HeadYaw"):
+        transport.connect()
+    assert "nothing was sent" in transport.close()
 
 
 def test_low_battery_warns(transport, robot):
@@ -267,6 +279,6 @@ def test_missing_qi_is_a_clear_error(monkeypatch):
 
 
 def test_the_keys_read_per_tick_are_one_list(transport):
-    # 24 encoders, 9 IMU values, 8 FSRs, 24 temperature statuses, battery, fall flags.
-    assert len(transport.memory_keys) == 24 + 9 + 8 + 24 + 1 + 3
+    # 24 encoders, 9 IMU values, 8 FSRs, battery, fall flags, 4 temperature statuses.
+    assert len(transport.memory_keys) == 24 + 9 + 8 + 1 + 3 + 4
     assert {keys.FALLING_KEY, keys.HAS_FALLEN_KEY} <= set(transport.memory_keys)

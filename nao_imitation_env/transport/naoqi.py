@@ -4,9 +4,10 @@
 (``tcp://<nao-ip>:9559``). Per control tick:
 
 - :meth:`~NaoqiTransport.read_state`: one ``ALMemory.getListData`` for the 24 encoders, the
-  inertial angles, gyroscope and accelerometer, the 8 FSRs, the fall manager's keys, the 24 joint
-  temperature statuses and the battery charge, converted to a :class:`RobotState` (SI units,
-  accelerometer as specific force, FSRs in N, torso quaternion from AngleX/Y/Z);
+  inertial angles, gyroscope and accelerometer, the 8 FSRs, the battery charge, the fall
+  manager's keys and, in turn, 4 of the 24 joint temperature statuses (all 24 every 6 ticks, and
+  all at connect), converted to a :class:`RobotState` (SI units, accelerometer as specific
+  force, FSRs in N, torso quaternion from AngleX/Y/Z, yaw as the robot's drifting AngleZ);
 - :meth:`~NaoqiTransport.send`: one non-blocking ``ALMotion.setAngles`` of 23 angles (the 24 joints
   with the shared HipYawPitch motor named once, as LHipYawPitch) at ``fractionMaxSpeed`` 1: the
   controller's commands already respect the velocity limits, so the robot's own interpolation must
@@ -44,6 +45,11 @@ READ_TIMEOUT_S = 0.4
 POSTURE_TIMEOUT_S = 20.0
 #: connect() refuses a robot whose torso is tilted more than this (lying, or being carried).
 UPRIGHT_TILT_DEG = 30.0
+#: Joint temperature statuses read per tick (in turn; see NaoqiTransport._build_keys).
+TEMPERATURE_KEYS_PER_READ = 4
+#: Where the values of a read are: 41 sensor values, the battery, then the fall flags.
+_BATTERY = 41
+_FALL = 42
 #: Battery charge (0..1) under which each read warns once.
 LOW_BATTERY = 0.2
 #: The joints setAngles names: all but RHipYawPitch (one motor with LHipYawPitch).
@@ -143,18 +149,31 @@ class NaoqiTransport:
         self._build_keys()
 
     def _build_keys(self) -> None:
-        self._keys: list[str] = [keys.joint_key(j, keys.POSITION_SENSOR) for j in JOINT_NAMES]
-        self._keys += [*keys.IMU_ANGLE_KEYS, *keys.GYRO_KEYS, *keys.ACCEL_KEYS]
-        self._keys += [*keys.FSR_KEYS["left"], *keys.FSR_KEYS["right"]]
-        self._keys += [keys.joint_key(j, keys.TEMPERATURE_STATUS) for j in JOINT_NAMES]
-        self._keys.append(keys.BATTERY_CHARGE_KEY)
-        self._n_fixed = len(self._keys)
+        # Per read: the 41 sensor values RobotState needs, the battery, the fall flags, then
+        # TEMPERATURE_KEYS_PER_READ of the 24 temperature statuses in turn (a full round every
+        # 24 / TEMPERATURE_KEYS_PER_READ ticks: temperatures change over minutes, and each key
+        # costs the read time).
+        self._base_keys: list[str] = [keys.joint_key(j, keys.POSITION_SENSOR) for j in JOINT_NAMES]
+        self._base_keys += [*keys.IMU_ANGLE_KEYS, *keys.GYRO_KEYS, *keys.ACCEL_KEYS]
+        self._base_keys += [*keys.FSR_KEYS["left"], *keys.FSR_KEYS["right"]]
+        self._base_keys.append(keys.BATTERY_CHARGE_KEY)
         self._fall_keys: list[str] = []
+        self._status_keys = [keys.joint_key(j, keys.TEMPERATURE_STATUS) for j in JOINT_NAMES]
+        self._status = np.zeros(N_JOINTS, dtype=int)
+        self._reads = 0
+        self._plan_reads()
+
+    def _plan_reads(self) -> None:
+        n = TEMPERATURE_KEYS_PER_READ
+        head = self._base_keys + self._fall_keys
+        self._groups = [list(range(i, min(i + n, N_JOINTS))) for i in range(0, N_JOINTS, n)]
+        self._key_lists = [head + [self._status_keys[j] for j in g] for g in self._groups]
+        self._all_keys = head + self._status_keys
 
     @property
     def memory_keys(self) -> tuple[str, ...]:
-        """The ALMemory keys each read_state asks for, in order (the fall keys once connected)."""
-        return tuple(self._keys)
+        """The ALMemory keys of one read_state, in order (the fall keys once connected)."""
+        return tuple(self._key_lists[0])
 
     # -- connection ----------------------------------------------------------------------------
     def connect(self) -> None:
@@ -188,7 +207,7 @@ class NaoqiTransport:
             self._motion = self._service("ALMotion", deadline)
             self._memory = self._service("ALMemory", deadline)
             self._probe_fall_keys()
-            self._values = self._read_values()
+            self._values = self._read_values(self._all_keys)  # every temperature status once
         except RobotConnectionError:
             session.close()
             raise
@@ -196,9 +215,10 @@ class NaoqiTransport:
         # A robotHasFallen left over from an earlier fall (the robot since stood up) is not a
         # new fall: during the run a fall is RobotIsFalling, or robotHasFallen turning true.
         self._stale_fall_keys = {
-            k for k, v in zip(self._fall_keys, self._values[self._n_fixed :], strict=True) if v
+            k for k, v in zip(self._fall_keys, self._fall_flags(), strict=True) if v
         } - {keys.FALLING_KEY, keys.FALLING_KEY_OLD}
         self._check_fall()
+        self._check_health(self._values, range(N_JOINTS))
         if self.dry_run:
             return
         self._wake_and_stiffen()
@@ -225,7 +245,7 @@ class NaoqiTransport:
                 f"{self.url} publishes no fall flag ({keys.FALLING_KEY}): falls are noticed from "
                 "the IMU by the controller only"
             )
-        self._keys = self._keys[: self._n_fixed] + self._fall_keys
+        self._plan_reads()
 
     def _check_upright(self) -> None:
         roll, pitch = float(self._values[24]), float(self._values[25])
@@ -283,13 +303,13 @@ class NaoqiTransport:
             self._stopped = reason
 
     # -- Transport protocol --------------------------------------------------------------------
-    def _read_values(self) -> list:
+    def _read_values(self, key_list: list[str]) -> list:
         if self._memory is None:
             raise RobotConnectionError(f"not connected to {self.url}: call connect() first")
         if self._is_lost():
             self._stop("the connection was lost")
             raise RobotDisconnectedError(f"lost the connection to {self.url}")
-        future = self._memory.getListData(self._keys, _async=True)
+        future = self._memory.getListData(key_list, _async=True)
         future.wait(int(READ_TIMEOUT_S * 1000))
         if not future.isFinished():
             future.cancel()
@@ -313,15 +333,17 @@ class NaoqiTransport:
         Raises RobotDisconnectedError, RobotFellError, RobotFaultError (and stops commanding).
         New warnings are in :attr:`warnings`.
         """
-        values = self._read_values()
+        group = self._groups[self._reads % len(self._groups)]
+        values = self._read_values(self._key_lists[self._reads % len(self._groups)])
+        self._reads += 1
         t = time.monotonic()
         # connect()'s warnings stay for the first read to report.
         self.warnings = self.warnings if self._first_read else []
         self._first_read = False
         self._values = values
         self._check_fall()
-        self._check_health(values)
-        v = np.asarray(values[:41], dtype=float)
+        self._check_health(values, group)
+        v = np.asarray(values[:_BATTERY], dtype=float)
         return RobotState(
             time_s=t,
             q_rad=v[0:24].copy(),
@@ -332,8 +354,11 @@ class NaoqiTransport:
             fsr_right_n=v[37:41] * keys.G_M_S2,
         )
 
+    def _fall_flags(self) -> list:
+        return self._values[_FALL : _FALL + len(self._fall_keys)]
+
     def _check_fall(self) -> None:
-        flags = self._values[self._n_fixed :]
+        flags = self._fall_flags()
         fallen = [
             k
             for k, v in zip(self._fall_keys, flags, strict=True)
@@ -348,8 +373,11 @@ class NaoqiTransport:
                 "and turned the stiffness off"
             )
 
-    def _check_health(self, values: list) -> None:
-        status = values[41 : 41 + N_JOINTS]
+    def _check_health(self, values: list, joints) -> None:
+        """Temperature statuses of ``joints`` (the last values of the read) and the battery."""
+        first = _FALL + len(self._fall_keys)
+        self._status[list(joints)] = values[first : first + len(joints)]
+        status = self._status.tolist()
         critical = [j for j, s in zip(JOINT_NAMES, status, strict=True) if s >= 3]
         if critical:
             self._stop("a joint overheated")
@@ -363,7 +391,7 @@ class NaoqiTransport:
                 f"temperature status 2 (very hot, stiffness reduced) on {', '.join(sorted(hot))}"
             )
         self._hot = hot
-        charge = float(values[41 + N_JOINTS])
+        charge = float(values[_BATTERY])
         if charge < LOW_BATTERY and not self._battery_warned:
             self.warnings.append(f"battery low: {charge * 100:.0f} % charge")
         self._battery_warned = charge < LOW_BATTERY
