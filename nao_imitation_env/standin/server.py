@@ -77,6 +77,7 @@ class StandinServer:
         self.body = SimulatedNao()
         self._stop = threading.Event()
         self._viewer = _open_viewer(self.body) if viewer else None
+        self._cycles = 0
         self.session = qi.Session()
         try:
             self.session.listenStandalone(url)
@@ -98,8 +99,10 @@ class StandinServer:
         self._thread.start()
 
     def _sync_viewer(self) -> None:
+        # Every third device cycle (~33 Hz): a sync copies the scene and holds the lock.
+        self._cycles += 1
         viewer = self._viewer
-        if viewer is not None and viewer.is_running():
+        if self._cycles % 3 == 0 and viewer is not None and viewer.is_running():
             with self.body.lock:
                 viewer.sync()
 

@@ -180,8 +180,9 @@ class NaoqiTransport:
         """Connect, check the sensors answer, wake the robot and ramp its stiffness up.
 
         Raises RobotConnectionError (naming the URL) when nothing answers within
-        ``connect_timeout_s``; RobotFellError if the robot reports it has fallen. With
-        ``dry_run`` the robot is only read.
+        ``connect_timeout_s``; RobotFellError if the robot is not upright or reports a fall;
+        RobotFaultError if a joint is at temperature status 3. With ``dry_run`` the robot is
+        only read. Calling it again once connected does nothing.
         """
         if self._session is not None:
             return
@@ -235,11 +236,12 @@ class NaoqiTransport:
     def _probe_fall_keys(self) -> None:
         """Keep the fall-manager keys this NAOqi publishes (versions name them differently)."""
         for key in (keys.FALLING_KEY, keys.FALLING_KEY_OLD, keys.HAS_FALLEN_KEY):
-            try:
-                self._memory.getData(key)
-            except RuntimeError:
-                continue
-            self._fall_keys.append(key)
+            future = self._memory.getData(key, _async=True)
+            future.wait(int(READ_TIMEOUT_S * 1000))
+            if not future.isFinished():
+                raise RobotConnectionError(f"{self.url}: ALMemory does not answer")
+            if not future.hasError():  # an unknown key is an error: this NAOqi lacks it
+                self._fall_keys.append(key)
         if not any(k in self._fall_keys for k in (keys.FALLING_KEY, keys.FALLING_KEY_OLD)):
             self.warnings.append(
                 f"{self.url} publishes no fall flag ({keys.FALLING_KEY}): falls are noticed from "
