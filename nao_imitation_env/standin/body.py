@@ -181,8 +181,10 @@ class SimulatedNao:
 
     # -- commands (already validated by the services) ------------------------------------------
     def set_targets(self, motor_rad: dict[int, float], fraction: float) -> None:
-        """New targets (clipped to the joint limits) and speeds for the given motors."""
+        """New targets (clipped to the joint limits) and speeds for the given motors (one
+        accepted ``setAngles``)."""
         with self.lock:
+            self.set_angles_calls += 1
             for motor, angle in motor_rad.items():
                 self.target_rad[motor] = min(max(angle, self._q_min[motor]), self._q_max[motor])
                 self.speed_rad_s[motor] = fraction * self.v_max_rad_s[motor]

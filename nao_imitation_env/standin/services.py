@@ -98,7 +98,6 @@ class ALMotion:
         if not 0.0 < fraction <= 1.0:
             raise RuntimeError(f"ALMotion::setAngles: fractionMaxSpeed {fraction} not in (0, 1]")
         self._body.set_targets(_by_motor(self._body, joints, values), fraction)
-        self._body.set_angles_calls += 1
 
     def getAngles(self, names, useSensors) -> list:  # noqa: N802, N803
         joints = resolve_joints("getAngles", names)
