@@ -1,6 +1,7 @@
 """The one interface between the controller loop and a robot.
 
-A :class:`Transport` is MuJoCo (:mod:`.mujoco_sim`) or a real NAO over NAOqi. The loop is::
+A :class:`Transport` is MuJoCo (:mod:`.mujoco_sim`) or a real NAO over NAOqi (:mod:`.naoqi`).
+The loop is::
 
     state = transport.read_state()
     command = controller.step(frame, state)
@@ -34,6 +35,7 @@ class Transport(Protocol):
         """Block until the next control tick (simulation: advance physics) and return its time."""
         ...
 
-    def close(self) -> None:
-        """Release the robot safely (hold pose or rest) and free resources."""
+    def close(self) -> str | None:
+        """Release the robot safely (hold pose or rest) and free resources; a robot's transport
+        returns one sentence saying what it did."""
         ...
