@@ -29,6 +29,14 @@ PROJECT_ROOT = Path(__file__).resolve().parents[2]
 _PREFIX = "standin: serving NAO on "
 
 
+def _term_with_parent() -> None:
+    """In the child: SIGTERM when the parent dies, so a crashed test leaves no robot running."""
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+
+
 class StandinProcess:
     """``python -m nao_imitation_env.cli standin --port 0`` in a child process."""
 
@@ -47,7 +55,12 @@ class StandinProcess:
         cmd = [sys.executable, "-m", "nao_imitation_env.cli", "standin"]
         cmd += ["--bind", self.bind, "--port", "0"]
         self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=env,
+            text=True,
+            preexec_fn=_term_with_parent if sys.platform.startswith("linux") else None,
         )
         deadline = time.monotonic() + self.startup_timeout_s
         with selectors.DefaultSelector() as sel:
