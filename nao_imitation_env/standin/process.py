@@ -11,7 +11,9 @@ Usage::
 
 or the pytest fixture ``standin`` (one process per test module) of ``tests/conftest.py``.
 The process prints ``standin: serving NAO on tcp://127.0.0.1:PORT``; :meth:`start` waits for
-that line (at most ``startup_timeout_s``) and :meth:`stop` sends SIGTERM, then SIGKILL.
+that line (at most ``startup_timeout_s``) and :meth:`stop` sends SIGTERM, then SIGKILL. On
+Linux the child also gets SIGTERM when the thread that started it ends (``PR_SET_PDEATHSIG``):
+start it from a thread that outlives it (the main thread).
 """
 
 from __future__ import annotations
