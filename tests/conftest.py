@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+import nao_imitation_env  # noqa: F401  (before any test module imports pinocchio: libqi first)
+
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -26,3 +28,15 @@ def real_takes_dir() -> Path:
 @pytest.fixture(scope="session")
 def real_takes(real_takes_dir: Path) -> list[Path]:
     return sorted(real_takes_dir.glob("*.mvnx"))
+
+
+@pytest.fixture(scope="module")
+def standin():
+    """A stand-in NAO in its own process (``tests/standin_process.py``), one per test module.
+
+    Yields the :class:`StandinProcess`; ``standin.url`` is its ``tcp://127.0.0.1:PORT``.
+    """
+    from nao_imitation_env.standin.process import StandinProcess
+
+    with StandinProcess() as process:
+        yield process

@@ -31,21 +31,20 @@ from nao_imitation_env.control.state import JointCommand, RobotState
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.robot.constants import (
     FOOT_BODIES,
-    FSR_NAMES,
     HAND_SITES,
-    IMU_SITE,
     JOINT_NAMES,
     N_JOINTS,
     SOLE_SITES,
 )
 from nao_imitation_env.robot.model import NaoModel
+from nao_imitation_env.robot.sensors import SensorLayout, set_servo_stiffness
+from nao_imitation_env.robot.sensors import mj_id as _id
+from nao_imitation_env.robot.soles import SOLE_GEOMS, sole_corners_xy
 
 #: Name of the floor geom in ``models/scene.xml``.
 FLOOR_GEOM = "floor"
 #: Body the free joint moves (the NAOqi Torso frame).
 TORSO_BODY = "torso"
-#: Sole box geoms, one per foot (their corners are what touches the floor).
-SOLE_GEOMS: dict[str, str] = {"left": "l_sole_box", "right": "r_sole_box"}
 #: A foot whose contacts carry less than this normal force (N) does not count for the CoP.
 MIN_COP_FORCE_N = 1e-3
 #: Clearance (m) between the lowest sole corner and the floor after a randomised reset.
@@ -186,20 +185,6 @@ class GroundTruth:
         )
 
 
-def _sensor_adr(model: mujoco.MjModel, name: str, dim: int) -> int:
-    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
-    if sid < 0 or model.sensor_dim[sid] != dim:
-        raise NaoImitationError(f"the MuJoCo model has no {dim}-D sensor {name!r}")
-    return int(model.sensor_adr[sid])
-
-
-def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
-    oid = mujoco.mj_name2id(model, kind, name)
-    if oid < 0:
-        raise NaoImitationError(f"the MuJoCo model has no {kind.name[6:].lower()} {name!r}")
-    return oid
-
-
 class MujocoTransport:
     """NAO in MuJoCo at a fixed control rate (see the module docstring).
 
@@ -266,20 +251,7 @@ class MujocoTransport:
     def _index_model(self) -> None:
         m = self.model
         obj = mujoco.mjtObj
-        self._jointpos_adr = np.array(
-            [_sensor_adr(m, f"jointpos_{name}", 1) for name in JOINT_NAMES], dtype=int
-        )
-        gyro = _sensor_adr(m, "imu_gyro", 3)
-        accel = _sensor_adr(m, "imu_accel", 3)
-        quat = _sensor_adr(m, "imu_quat", 4)
-        self._gyro = slice(gyro, gyro + 3)
-        self._accel = slice(accel, accel + 3)
-        self._quat = slice(quat, quat + 4)
-        self._fsr_adr = {
-            side: np.array([_sensor_adr(m, name, 1) for name in names], dtype=int)
-            for side, names in FSR_NAMES.items()
-        }
-        _id(m, obj.mjOBJ_SITE, IMU_SITE)
+        self._sensors = SensorLayout(m)
         self._torso_body = _id(m, obj.mjOBJ_BODY, TORSO_BODY)
         self._floor_geom = _id(m, obj.mjOBJ_GEOM, FLOOR_GEOM)
         self._hand_sites = np.array(
@@ -297,10 +269,6 @@ class MujocoTransport:
         self._ctrl_idx = np.asarray(self.nao.ctrl_joint_idx)
         self._hyp = (JOINT_NAMES.index("LHipYawPitch"), JOINT_NAMES.index("RHipYawPitch"))
         self._force6 = np.zeros(6)
-        #: Signs of the bottom-face corners of a box, counter-clockwise seen from above.
-        self._corner_signs = np.array(
-            [[-1.0, -1.0, -1.0], [1.0, -1.0, -1.0], [1.0, 1.0, -1.0], [-1.0, 1.0, -1.0]]
-        )
 
     # -- Transport protocol --------------------------------------------------------------------
     def reset(self, qpos_keyframe: str = "stand", seed: int | None = None) -> RobotState:
@@ -330,12 +298,12 @@ class MujocoTransport:
         """Encoders (24,), IMU quaternion/gyro/accelerometer, 8 FSRs, at the current tick."""
         self._check_open()
         self._forward()
-        s = self.data.sensordata
-        q = s[self._jointpos_adr]
-        gyro = s[self._gyro].copy()
-        accel = s[self._accel].copy()
-        fsr_l = s[self._fsr_adr["left"]]
-        fsr_r = s[self._fsr_adr["right"]]
+        d, sensors = self.data, self._sensors
+        q = sensors.q_rad(d)
+        gyro = sensors.gyro_rad_s(d)
+        accel = sensors.accel_m_s2(d)
+        fsr_l = sensors.fsr_n(d, "left")
+        fsr_r = sensors.fsr_n(d, "right")
         n = self.noise
         if n.any:
             rng = self._rng
@@ -352,7 +320,7 @@ class MujocoTransport:
         return RobotState(
             time_s=float(self.data.time),
             q_rad=q,
-            torso_quat_wxyz=s[self._quat].copy(),
+            torso_quat_wxyz=sensors.torso_quat_wxyz(d),
             gyro_torso_rad_s=gyro,
             accel_torso_m_s2=accel,
             fsr_left_n=fsr_l,
@@ -403,8 +371,7 @@ class MujocoTransport:
     def set_stiffness(self, stiffness: float) -> None:
         """Scale every servo's gain by ``stiffness`` (0..1), as NAOqi's joint stiffness does."""
         s = float(stiffness)
-        self.model.actuator_gainprm[:, 0] = self._kp * s
-        self.model.actuator_biasprm[:, 1] = -self._kp * s
+        set_servo_stiffness(self.model, self._kp, s)
         self._stiffness = s
 
     def apply_force(self, force_world_n: np.ndarray, body: str = TORSO_BODY) -> None:
@@ -428,11 +395,7 @@ class MujocoTransport:
             rot = d.xmat[bid]
             foot_pose[k, 0:2] = d.xpos[bid, 0:2]
             foot_pose[k, 2] = math.atan2(float(rot[3]), float(rot[0]))
-            geom = self._sole_geoms[k]
-            rot_geom = d.geom_xmat[geom].reshape(3, 3)
-            # corner = centre + R (s * half), bottom face (s_z = -1), projected on the floor.
-            local = self._corner_signs * m.geom_size[geom]
-            corners[k] = (d.geom_xpos[geom] + local @ rot_geom.T)[:, 0:2]
+            corners[k] = sole_corners_xy(m, d, self._sole_geoms[k])
         force = np.zeros(2)
         moment = np.zeros((2, 2))
         others: list[str] = []
