@@ -1,4 +1,7 @@
-"""``nao-imitate evaluate``: every take at every speed and seed, in parallel; report and plots."""
+"""``nao-imitate evaluate``: every take at every speed and seed, in parallel; report and plots.
+
+Exit status: 0 when every episode ran, 1 when one errored or did not run, 130 after Ctrl-C
+(the report then holds what finished and lists the rest as not run)."""
 
 from __future__ import annotations
 
@@ -7,9 +10,11 @@ import math
 import os
 
 HELP = (
-    "imitate every take at every speed and seed on the simulated NAO (parallel processes) and "
-    "write DIR/report.json, DIR/report.md and plots"
+    "imitate every take at every speed and seed on the simulated NAO (local processes or a Ray "
+    "cluster) and write DIR/episodes.jsonl, DIR/report.json, DIR/report.md and plots"
 )
+#: Errors printed to stderr at the end (all of them are in the report).
+MAX_ERRORS_PRINTED = 20
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,6 +33,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--jobs", type=int, default=0, help="worker processes (default: one per core)"
     )
     parser.add_argument("--no-plots", action="store_true", help="skip the per-episode plots")
+    parser.add_argument(
+        "--backend", choices=("local", "ray"), default="local",
+        help="local: processes on this machine (default); ray: Ray tasks (the cluster extra)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--ray-address", metavar="ADDR", default=None,
+        help="Ray cluster to run on (auto, HOST:6379, ray://HOST:10001); default: a local "
+        "Ray instance",
+    )  # fmt: skip
+    parser.add_argument(
+        "--resume", action="store_true",
+        help="keep the episodes already in DIR/episodes.jsonl and run only the others",
+    )  # fmt: skip
 
 
 def parse_speeds(text: str) -> list[float]:
@@ -43,48 +61,30 @@ def parse_speeds(text: str) -> list[float]:
     return sorted(set(speeds))
 
 
-# -- worker side (spawned processes: each builds its own models) -------------------------------
-_NAO = None
-
-
-def _init_worker() -> None:
-    global _NAO
-    from nao_imitation_env.robot import NaoModel
-
-    _NAO = NaoModel.load()
-
-
-def _run_job(job: tuple[str, float, int, str, str | None, float]) -> dict:
-    """One episode; user-caused errors come back as an ``error`` record instead of raising."""
+def make_backend(args: argparse.Namespace, episodes: int):
     from nao_imitation_env.errors import NaoImitationError
-    from nao_imitation_env.evaluation.episode import EpisodeConfig, run_episode
 
-    take, speed, seed, policy, plot, rate_hz = job
-    try:
-        return run_episode(
-            take,
-            speed,
-            seed,
-            None if policy == "none" else policy,
-            nao=_NAO,
-            config=EpisodeConfig(control_rate_hz=rate_hz),
-            plot_path=plot,
-        )
-    except NaoImitationError as exc:
-        return {"error": f"{take} at {speed:g}x seed {seed}: {exc}"}
+    if args.backend == "ray":
+        from nao_imitation_env.evaluation.ray_backend import RayBackend
 
+        return RayBackend(args.ray_address, num_cpus=args.jobs or None)
+    if args.ray_address is not None:
+        raise NaoImitationError("--ray-address needs --backend ray")
+    from nao_imitation_env.evaluation.local_backend import LocalBackend
 
-def episode_plot_name(take_stem: str, speed: float, seed: int) -> str:
-    return f"episodes/{take_stem}_{speed:g}x_seed{seed}.png"
+    return LocalBackend(min(args.jobs or os.cpu_count() or 1, max(episodes, 1)))
 
 
 def main(args: argparse.Namespace) -> int:
-    import multiprocessing as mp
+    import sys
+    from collections import Counter
     from pathlib import Path
 
     from tqdm import tqdm
 
     from nao_imitation_env.errors import NaoImitationError
+    from nao_imitation_env.evaluation.episode import EpisodeConfig
+    from nao_imitation_env.evaluation.sweep import EpisodeJob, run_sweep
     from nao_imitation_env.evaluation.takes import resolve_takes
 
     speeds = parse_speeds(args.speeds)
@@ -98,49 +98,53 @@ def main(args: argparse.Namespace) -> int:
 
         load_policy(args.policy)  # fail here, once, with a clear message
     out = Path(args.out)
+    config = EpisodeConfig(control_rate_hz=args.rate)
     jobs = [
-        (
-            str(take),
-            speed,
-            seed,
-            args.policy,
-            None if args.no_plots else str(out / episode_plot_name(take.stem, speed, seed)),
-            args.rate,
-        )
+        EpisodeJob(str(take), speed, seed, args.policy, config, plot=not args.no_plots)
         for take in takes
         for speed in speeds
         for seed in range(args.seeds)
     ]
-    workers = min(args.jobs or os.cpu_count() or 1, len(jobs))
-    records, errors = [], []
+    backend = make_backend(args, len(jobs))
     with tqdm(total=len(jobs), desc="episodes", unit="ep") as bar:
-        if workers > 1:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_init_worker) as pool:
-                for record in pool.imap_unordered(_run_job, jobs):
-                    (errors if "error" in record else records).append(record)
-                    bar.update()
-        else:
-            _init_worker()
-            for job in jobs:
-                record = _run_job(job)
-                (errors if "error" in record else records).append(record)
-                bar.update()
+        outcome = run_sweep(jobs, backend, out, resume=args.resume, on_result=bar.update)
 
     from nao_imitation_env.evaluation.plots import plot_summary
     from nao_imitation_env.evaluation.report import write_report
 
-    for error in errors:
-        print(f"nao-imitate evaluate: error: {error}")
-    if not records:
-        raise NaoImitationError("no episode ran")
-    episode_plots = []
-    if not args.no_plots:
-        episode_plots = sorted(episode_plot_name(r["take"], r["speed"], r["seed"]) for r in records)
-    report = write_report(out, records, plots=["summary.png"], episode_plots=episode_plots)
+    episode_plots = sorted({job.plot_name for job in jobs if (out / job.plot_name).is_file()})
+    report = write_report(
+        out,
+        outcome.rows,
+        plots=["summary.png"],
+        episode_plots=episode_plots,
+        not_run=outcome.not_run,
+    )
     plot_summary(report, out / "summary.png")
+    if outcome.resumed:
+        print(f"resumed: {outcome.resumed} episodes from {out / 'episodes.jsonl'}")
+    errors = [row["error"] for row in outcome.rows if "error" in row]
+    distinct = Counter(errors)
+    for error, count in list(distinct.items())[:MAX_ERRORS_PRINTED]:
+        times = f" ({count} episodes)" if count > 1 else ""
+        print(f"nao-imitate evaluate: error: {error}{times}", file=sys.stderr)
+    if len(distinct) > MAX_ERRORS_PRINTED:
+        print(
+            f"nao-imitate evaluate: {len(distinct) - MAX_ERRORS_PRINTED} more errors in "
+            f"{out / 'report.md'}",
+            file=sys.stderr,
+        )
     _print_summary(report, out)
-    return 1 if errors else 0
+    if outcome.not_run:
+        why = "interrupted" if outcome.interrupted else "stopped"
+        print(
+            f"nao-imitate evaluate: {why}: {len(outcome.not_run)} episodes not run (listed in "
+            f"the report; --resume runs them)",
+            file=sys.stderr,
+        )
+    if outcome.interrupted:
+        return 130
+    return 1 if errors or outcome.not_run else 0
 
 
 def _print_summary(report: dict, out) -> None:

@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -266,8 +266,9 @@ def run_episode(
     *,
     nao: NaoModel | None = None,
     config: EpisodeConfig | None = None,
-    plot_path: str | os.PathLike | None = None,
+    plot_path: str | os.PathLike | BinaryIO | None = None,
     on_tick: Callable[[ClosedLoop], None] | None = None,
+    take: Take | None = None,
 ) -> dict[str, Any]:
     """Imitate one take in closed loop and return its metrics record (see :meth:`ClosedLoop.
     result`).
@@ -280,11 +281,14 @@ def run_episode(
             ``policy(loop) -> residual_com_m``.
         nao: a loaded model to reuse (loaded if None).
         config: simulation settings.
-        plot_path: write the CoM/CoP-against-support-polygon plot of the episode here (PNG).
+        plot_path: write the CoM/CoP-against-support-polygon plot of the episode here (PNG; a
+            file name or a binary file object).
         on_tick: called after every tick with the loop (video frames, a viewer).
+        take: the take already read from ``take_path`` (read here if None).
     """
     take_path = Path(take_path)
-    take = read_mvnx(take_path)
+    if take is None:
+        take = read_mvnx(take_path)
     policy_name = "none"
     if policy is not None and not callable(policy):
         from nao_imitation_env.evaluation.policy import load_policy

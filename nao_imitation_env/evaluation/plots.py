@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -24,7 +24,11 @@ _ZMP = "tab:orange"
 _POLY = "tab:green"
 
 
-def _save(fig: Figure, path: str | os.PathLike) -> Path:
+def _save(fig: Figure, path: str | os.PathLike | BinaryIO) -> Path | BinaryIO:
+    """Write ``fig`` as PNG to a file name (folder created) or a binary file object."""
+    if hasattr(path, "write"):
+        FigureCanvasAgg(fig).print_png(path)
+        return path
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig).print_png(str(path))
@@ -33,11 +37,12 @@ def _save(fig: Figure, path: str | os.PathLike) -> Path:
 
 def plot_episode(
     trace: dict[str, Any],
-    path: str | os.PathLike,
+    path: str | os.PathLike | BinaryIO,
     title: str = "",
     fall_time_s: float | None = None,
-) -> Path:
-    """Write the CoM/CoP-against-support-polygon figure of one episode to ``path`` (PNG).
+) -> Path | BinaryIO:
+    """Write the CoM/CoP-against-support-polygon figure of one episode to ``path`` (PNG; a file
+    name or a binary file object).
 
     ``trace`` is :meth:`EpisodeTrace.arrays`: ``time_s`` (K,), ``com_xy_m``, ``com_ref_xy_m``,
     ``cop_xy_m``, ``zmp_ref_xy_m`` (K, 2) world m, ``support_vertices`` K arrays (n, 2)."""

@@ -8,6 +8,7 @@ Stable-Baselines3 (and torch) come with the ``train`` extra and are imported onl
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 from typing import Any
@@ -45,10 +46,13 @@ class SB3ResidualPolicy:
         return residual_from_action(action, residual_bound_m(loop))
 
 
-def load_policy(path: str | os.PathLike) -> SB3ResidualPolicy:
-    """Load an SB3 policy file; :class:`PolicyError` says what is wrong."""
+def load_policy(path: str | os.PathLike, data: bytes | None = None) -> SB3ResidualPolicy:
+    """Load an SB3 policy file; :class:`PolicyError` says what is wrong.
+
+    ``data``: the file's bytes, read elsewhere (a cluster worker that cannot see ``path``);
+    ``path`` then only names the policy."""
     path = Path(path)
-    if not path.is_file():
+    if data is None and not path.is_file():
         raise PolicyError(f"{path}: no such policy file")
     try:
         import stable_baselines3 as sb3
@@ -60,7 +64,8 @@ def load_policy(path: str | os.PathLike) -> SB3ResidualPolicy:
     errors = []
     for algorithm in ALGORITHMS:
         try:
-            model = getattr(sb3, algorithm).load(str(path), device="cpu")
+            source = str(path) if data is None else io.BytesIO(data)
+            model = getattr(sb3, algorithm).load(source, device="cpu")
         except Exception as exc:  # SB3 raises various errors for a mismatching class
             errors.append(f"{algorithm}: {type(exc).__name__}")
             continue

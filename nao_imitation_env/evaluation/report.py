@@ -1,10 +1,14 @@
 """``report.json`` and ``report.md``: the results of an evaluation, for tools and for people.
 
-``report.json`` is ``{"episodes": [...], "summary": {...}}``. Each episode carries EPISODE_FIELDS
-(take file stem, speed, seed, policy, then the DESIGN.md metrics; None/null where a metric had no
-data) and may carry diagnostics after them (``fall_reason``, ``ticks``, safety counters). The
-summary has the totals and, per playback speed (``by_speed``, ascending), the episode count,
-falls, ``fall_rate`` = falls / episodes, and the mean of each error metric over the episodes
+``report.json`` is ``{"episodes": [...], "not_run": [...], "summary": {...}}``. Each episode
+that ran carries EPISODE_FIELDS (take file stem, speed, seed, policy, then the DESIGN.md
+metrics; None/null where a metric had no data) and may carry diagnostics after them
+(``fall_reason``, ``ticks``, safety counters, the key fields of a sweep). An episode that could
+not run (unreadable take, an exception) carries ID_FIELDS and ``error``, one line naming the
+file, what and where. ``not_run`` lists the episodes a sweep did not finish (Ctrl-C, a dead
+worker): ID_FIELDS and ``reason``. The summary has the totals and, per playback speed
+(``by_speed``, ascending), the episode count, errored episodes (``errors``), falls,
+``fall_rate`` = falls / episodes that ran, and the mean of each error metric over the episodes
 that have it (the minimum for ``zmp_margin_min_mm``, the maximum for ``step_ms_p99``, the sum
 for ``limit_violations``).
 """
@@ -41,6 +45,8 @@ EPISODE_FIELDS: tuple[str, ...] = (
     "step_ms_p99",
     "limit_violations",
 )
+#: Fields that say which episode a row is, in this order (errored and not-run rows have them).
+ID_FIELDS: tuple[str, ...] = EPISODE_FIELDS[:4]
 #: Metrics averaged per speed in the summary.
 MEAN_METRICS: tuple[str, ...] = (
     "hand_error_mm",
@@ -65,18 +71,17 @@ class ReportError(NaoImitationError):
 
 
 def check_episode(episode: dict[str, Any], where: str = "episode") -> None:
-    """Raise :class:`ReportError` naming the field if ``episode`` is not a valid record."""
+    """Raise :class:`ReportError` naming the field if ``episode`` is not a valid record (one
+    that ran, or an errored one: ID_FIELDS and ``error``)."""
+    if not isinstance(episode, dict):
+        raise ReportError(f"{where}: not an object")
+    if "error" in episode:
+        _check_identity(episode, where, "error")
+        return
     missing = [name for name in EPISODE_FIELDS if name not in episode]
     if missing:
         raise ReportError(f"{where}: missing {', '.join(missing)}")
-    if not isinstance(episode["take"], str) or not episode["take"]:
-        raise ReportError(f"{where}: take must be a non-empty file stem")
-    if not _is_number(episode["speed"]) or episode["speed"] <= 0:
-        raise ReportError(f"{where}: speed must be a positive number, got {episode['speed']!r}")
-    if not isinstance(episode["seed"], int) or isinstance(episode["seed"], bool):
-        raise ReportError(f"{where}: seed must be an integer, got {episode['seed']!r}")
-    if not isinstance(episode["policy"], str):
-        raise ReportError(f"{where}: policy must be a string ('none' or a path)")
+    _check_identity(episode, where)
     if not isinstance(episode["fell"], bool):
         raise ReportError(f"{where}: fell must be true or false, got {episode['fell']!r}")
     if episode["fell"] != (episode["fall_time_s"] is not None):
@@ -92,7 +97,37 @@ def check_episode(episode: dict[str, Any], where: str = "episode") -> None:
         raise ReportError(f"{where}: limit_violations must be an integer >= 0")
 
 
-def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def _check_identity(row: dict[str, Any], where: str, text_field: str | None = None) -> None:
+    """ID_FIELDS, and ``text_field`` as one non-empty line if given."""
+    missing = [
+        name for name in (*ID_FIELDS, *([text_field] if text_field else [])) if name not in row
+    ]
+    if missing:
+        raise ReportError(f"{where}: missing {', '.join(missing)}")
+    if not isinstance(row["take"], str) or not row["take"]:
+        raise ReportError(f"{where}: take must be a non-empty file stem")
+    if not _is_number(row["speed"]) or row["speed"] <= 0:
+        raise ReportError(f"{where}: speed must be a positive number, got {row['speed']!r}")
+    if not isinstance(row["seed"], int) or isinstance(row["seed"], bool):
+        raise ReportError(f"{where}: seed must be an integer, got {row['seed']!r}")
+    if not isinstance(row["policy"], str):
+        raise ReportError(f"{where}: policy must be a string ('none' or a path)")
+    if text_field is not None:
+        text = row[text_field]
+        if not isinstance(text, str) or not text or "\n" in text:
+            raise ReportError(f"{where}: {text_field} must be one non-empty line")
+
+
+def check_not_run(row: dict[str, Any], where: str = "not_run") -> None:
+    """Raise :class:`ReportError` if ``row`` is not a not-run entry (ID_FIELDS, ``reason``)."""
+    if not isinstance(row, dict):
+        raise ReportError(f"{where}: not an object")
+    _check_identity(row, where, "reason")
+
+
+def summarize(
+    episodes: Sequence[dict[str, Any]], not_run: Sequence[dict[str, Any]] = ()
+) -> dict[str, Any]:
     """The ``summary`` of a report (see the module docstring)."""
     speeds = sorted({float(e["speed"]) for e in episodes})
     by_speed = [
@@ -101,6 +136,8 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
     overall = _group(episodes)
     return {
         "episodes": overall["episodes"],
+        "errors": overall["errors"],
+        "not_run": len(not_run),
         "falls": overall["falls"],
         "fall_rate": overall["fall_rate"],
         "limit_violations": overall["limit_violations"],
@@ -110,20 +147,40 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def build_report(episodes: Iterable[dict[str, Any]]) -> dict[str, Any]:
-    """``{"episodes": [...], "summary": {...}}``, episodes sorted by take, speed, seed.
+def build_report(
+    episodes: Iterable[dict[str, Any]], not_run: Iterable[dict[str, Any]] = ()
+) -> dict[str, Any]:
+    """``{"episodes": [...], "not_run": [...], "summary": {...}}``, rows sorted by take,
+    speed, seed, policy (then the other fields that say which episode it is).
 
     NaN/Inf values become None (null) and numpy scalars plain numbers before the checks."""
-    records = [_finite(dict(e)) for e in episodes]
+    records = [finite(dict(e)) for e in episodes]
     for i, episode in enumerate(records):
         check_episode(episode, f"episode {i}")
-    records.sort(key=lambda e: (e["take"], float(e["speed"]), e["seed"], e["policy"]))
-    ordered = [
-        {name: e[name] for name in EPISODE_FIELDS}
-        | {k: v for k, v in e.items() if k not in EPISODE_FIELDS}
-        for e in records
-    ]
-    return {"episodes": ordered, "summary": summarize(ordered)}
+    missing = [finite(dict(e)) for e in not_run]
+    for i, row in enumerate(missing):
+        check_not_run(row, f"not_run {i}")
+    ordered = [_ordered(e, EPISODE_FIELDS if "error" not in e else ID_FIELDS) for e in records]
+    return {
+        "episodes": sorted(ordered, key=_sort_key),
+        "not_run": sorted((_ordered(e, ID_FIELDS) for e in missing), key=_sort_key),
+        "summary": summarize(ordered, missing),
+    }
+
+
+def _ordered(row: dict[str, Any], first: Sequence[str]) -> dict[str, Any]:
+    return {name: row[name] for name in first} | {k: v for k, v in row.items() if k not in first}
+
+
+def _sort_key(row: dict[str, Any]) -> tuple:
+    return (
+        row["take"],
+        float(row["speed"]),
+        row["seed"],
+        row["policy"],
+        str(row.get("world", "")),
+        str(row.get("take_file", "")),
+    )
 
 
 def write_report(
@@ -131,6 +188,7 @@ def write_report(
     episodes: Iterable[dict[str, Any]],
     plots: Sequence[str] = (),
     episode_plots: Sequence[str] = (),
+    not_run: Iterable[dict[str, Any]] = (),
 ) -> dict[str, Any]:
     """Write ``report.json`` and ``report.md`` into ``out_dir`` (created); return the report.
 
@@ -141,8 +199,8 @@ def write_report(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ReportError(f"cannot create the report folder {out}: {exc}") from exc
-    report = build_report(episodes)
-    write_text_atomically(out / REPORT_JSON, json.dumps(_finite(report), indent=2) + "\n")
+    report = build_report(episodes, not_run)
+    write_text_atomically(out / REPORT_JSON, json.dumps(finite(report), indent=2) + "\n")
     write_text_atomically(out / REPORT_MD, markdown(report, plots, episode_plots))
     return report
 
@@ -154,10 +212,16 @@ def load_report(path: str | os.PathLike) -> dict[str, Any]:
         report = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ReportError(f"cannot read {path}: {exc}") from exc
-    if not isinstance(report, dict) or set(report) != {"episodes", "summary"}:
-        raise ReportError(f"{path}: expected an object with 'episodes' and 'summary'")
+    if not isinstance(report, dict) or not {"episodes", "summary"} <= set(report) <= {
+        "episodes",
+        "not_run",
+        "summary",
+    }:
+        raise ReportError(f"{path}: expected an object with 'episodes', 'not_run' and 'summary'")
     for i, episode in enumerate(report["episodes"]):
         check_episode(episode, f"{path} episode {i}")
+    for i, row in enumerate(report.get("not_run", [])):
+        check_not_run(row, f"{path} not_run {i}")
     return report
 
 
@@ -173,7 +237,9 @@ def markdown(
         f"{summary['episodes']} episodes: {len(summary['takes'])} takes "
         f"({', '.join(summary['takes'])}), policy {', '.join(summary['policies'])}. "
         f"Falls: {summary['falls']} (fall rate {_fmt(summary['fall_rate'], 2)}). "
-        f"Limit violations: {summary['limit_violations']}.",
+        f"Limit violations: {summary['limit_violations']}. "
+        f"Errors: {summary['errors']} (episodes that could not run). "
+        f"Not run: {summary['not_run']}.",
         "",
         "Metrics as defined in DESIGN.md: errors are means over an episode's ticks until the end "
         "of the take or the fall; the ZMP margin is the smallest signed distance of the measured "
@@ -181,13 +247,14 @@ def markdown(
         "",
         "## By playback speed",
         "",
-        "| speed | episodes | falls | fall rate | hand mm | foot mm | joint RMSE deg | CoM mm "
-        "| min ZMP margin mm | step ms median | step ms p99 | limit violations |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| speed | episodes | errors | falls | fall rate | hand mm | foot mm | joint RMSE deg "
+        "| CoM mm | min ZMP margin mm | step ms median | step ms p99 | limit violations |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for g in summary["by_speed"]:
         lines.append(
-            f"| {g['speed']:g}x | {g['episodes']} | {g['falls']} | {_fmt(g['fall_rate'], 2)} "
+            f"| {g['speed']:g}x | {g['episodes']} | {g['errors']} | {g['falls']} "
+            f"| {_fmt(g['fall_rate'], 2)} "
             f"| {_fmt(g['hand_error_mm'])} | {_fmt(g['foot_error_mm'])} "
             f"| {_fmt(g['joint_rmse_deg'])} | {_fmt(g['com_error_mm'])} "
             f"| {_fmt(g['zmp_margin_min_mm'])} | {_fmt(g['step_ms_median'], 2)} "
@@ -203,6 +270,12 @@ def markdown(
         "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for e in report["episodes"]:
+        if "error" in e:
+            lines.append(
+                f"| {e['take']} | {e['speed']:g}x | {e['seed']} | {_cell(e['policy'])} "
+                "| error (see Errors) " + "| – " * 9 + "|"
+            )
+            continue
         fell = _fmt(e["fall_time_s"], 2) if e["fell"] else "no fall"
         lines.append(
             f"| {e['take']} | {e['speed']:g}x | {e['seed']} | {e['policy']} | {fell} "
@@ -212,7 +285,7 @@ def markdown(
             f"| {_fmt(e['step_ms_median'], 2)} | {_fmt(e['step_ms_p99'], 2)} "
             f"| {e['limit_violations']} |"
         )
-    falls = [e for e in report["episodes"] if e["fell"] and e.get("fall_reason")]
+    falls = [e for e in report["episodes"] if e.get("fell") and e.get("fall_reason")]
     if falls:
         lines += ["", "## Falls", ""]
         for e in falls:
@@ -220,6 +293,26 @@ def markdown(
                 f"- {e['take']} at {e['speed']:g}x, seed {e['seed']}: "
                 f"{_fmt(e['fall_time_s'], 2)} s, {e['fall_reason']}"
             )
+    errors = [e for e in report["episodes"] if "error" in e]
+    if errors:
+        lines += ["", "## Errors", "", "Episodes that could not run:", ""]
+        lines += [
+            f"- {e['take']} at {e['speed']:g}x, seed {e['seed']}: {e['error']}" for e in errors
+        ]
+    not_run = report.get("not_run", [])
+    if not_run:
+        lines += [
+            "",
+            "## Not run",
+            "",
+            "Episodes of the sweep that did not finish (`--resume` runs them):",
+            "",
+        ]
+        lines += [
+            f"- {e['take']} at {e['speed']:g}x, seed {e['seed']}, policy {e['policy']}: "
+            f"{e['reason']}"
+            for e in not_run
+        ]
     if plots or episode_plots:
         lines += ["", "## Plots", ""]
         lines += [f"![{Path(p).stem}]({p})" for p in plots]
@@ -230,11 +323,13 @@ def markdown(
 
 
 # -- helpers -----------------------------------------------------------------------------------
-def _group(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def _group(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    episodes = [e for e in rows if "error" not in e]
     n = len(episodes)
     falls = sum(1 for e in episodes if e["fell"])
     group: dict[str, Any] = {
         "episodes": n,
+        "errors": len(rows) - n,
         "falls": falls,
         "fall_rate": falls / n if n else None,
     }
@@ -253,17 +348,21 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _finite(value: Any) -> Any:
+def finite(value: Any) -> Any:
     """JSON has no NaN/Inf: write them as null; numpy scalars and arrays as plain values."""
     if isinstance(value, (np.generic, np.ndarray)):
         value = value.tolist()
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
+        return {k: finite(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
+        return [finite(v) for v in value]
     return value
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
 
 
 def _fmt(value: float | None, digits: int = 1) -> str:

@@ -1,0 +1,131 @@
+"""The ``ray`` backend: each episode a Ray task, on a local Ray instance or a Ray cluster.
+
+Ray schedules the tasks (one CPU each), retries a task whose worker died (``max_retries``) and
+carries the inputs: the driver reads each take once and puts the parsed
+:class:`~nao_imitation_env.human.take.Take` in the object store, and a policy file's bytes,
+so workers need not see the files. Workers need the project installed (same version, same
+Python); they run :func:`~.sweep.run_job`, so a row is the same as with the local backend. A
+take that cannot be read becomes error rows on the driver, exactly as a local worker would
+write them. A task whose retries ran out is yielded as ``lost``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+from nao_imitation_env.errors import NaoImitationError
+from nao_imitation_env.evaluation.sweep import EpisodeJob, Result, error_row, run_job
+
+INSTALL_HINT = (
+    "--backend ray needs Ray: pip install -e '.[cluster]' (or pip install 'ray[default]')"
+)
+
+
+class RayBackendError(NaoImitationError):
+    """Ray is not installed, or the Ray cluster cannot be reached."""
+
+
+def _episode_task(job: EpisodeJob, take, policy_data: bytes | None):
+    return run_job(job, take=take, policy_data=policy_data)
+
+
+class RayBackend:
+    """Runs jobs as Ray tasks.
+
+    Args:
+        address: a Ray cluster (``auto``, ``HOST:6379``, ``ray://HOST:10001``); None starts a
+            local Ray instance for the sweep (or uses the one this process already started).
+        num_cpus: CPUs of a local instance (None: all).
+        max_retries: times a task is run again after its worker died.
+    """
+
+    name = "ray"
+
+    def __init__(
+        self, address: str | None = None, num_cpus: int | None = None, max_retries: int = 3
+    ) -> None:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise RayBackendError(INSTALL_HINT) from None
+        self.address = address
+        self.num_cpus = num_cpus
+        self.max_retries = max_retries
+
+    def _connect(self) -> bool:
+        """Connect (or start a local instance); True if this call did, so it disconnects."""
+        import ray
+
+        if ray.is_initialized():
+            return False
+        try:
+            ray.init(
+                address=self.address,
+                num_cpus=None if self.address else self.num_cpus,
+                include_dashboard=False if not self.address else None,
+                log_to_driver=False,
+                logging_level=logging.ERROR,
+                configure_logging=True,
+            )
+        except Exception as exc:  # ConnectionError, ValueError, RuntimeError, ... by address kind
+            text = " ".join(str(exc).split())[:300]
+            where = f"--ray-address {self.address}" if self.address else "a local Ray instance"
+            raise RayBackendError(f"{where}: cannot start or reach Ray: {text}") from None
+        return True
+
+    def results(self, jobs: Sequence[EpisodeJob]) -> Iterator[Result]:
+        import ray
+        from ray.exceptions import RayTaskError
+
+        from nao_imitation_env.human.mvnx import read_mvnx
+
+        connected = self._connect()
+        task = ray.remote(num_cpus=1, max_retries=self.max_retries)(_episode_task)
+        pending: dict = {}
+        try:
+            takes: dict[str, object] = {}  # take file -> object ref, or the exception reading it
+            policies: dict[str, object] = {}
+            for i, job in enumerate(jobs):
+                if job.take_file not in takes:
+                    try:
+                        takes[job.take_file] = ray.put(read_mvnx(job.take_file))
+                    except Exception as exc:  # the same row a local worker writes
+                        takes[job.take_file] = exc
+                take = takes[job.take_file]
+                if isinstance(take, Exception):
+                    yield Result(i, error_row(job, take))
+                    continue
+                if job.policy != "none" and job.policy not in policies:
+                    policies[job.policy] = _policy_bytes(job.policy)
+                policy = policies.get(job.policy)
+                pending[task.remote(job, take, policy)] = i
+            takes.clear()  # the object store keeps each take until its tasks are done
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    i = pending.pop(ref)
+                    try:
+                        row, png = ray.get(ref)
+                    except RayTaskError as exc:  # run_job itself failed (it catches episodes)
+                        yield Result(i, error_row(jobs[i], exc.cause or exc))
+                    except ray.exceptions.RayError as exc:  # worker or node died, retries spent
+                        yield Result(i, lost=f"{type(exc).__name__}: the Ray worker was lost")
+                    else:
+                        yield Result(i, row, png)
+        finally:
+            for ref in pending:  # Ctrl-C or the consumer stopped
+                ray.cancel(ref, force=True)
+            if connected:
+                ray.shutdown()
+
+
+def _policy_bytes(name: str):
+    """The policy file's bytes in the object store (a missing file is the worker's error)."""
+    import ray
+
+    try:
+        return ray.put(Path(name).read_bytes())
+    except OSError:
+        return None
