@@ -84,6 +84,7 @@ def main(args: argparse.Namespace) -> int:
 
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.evaluation.episode import EpisodeConfig
+    from nao_imitation_env.evaluation.journal import Journal
     from nao_imitation_env.evaluation.sweep import EpisodeJob, run_sweep
     from nao_imitation_env.evaluation.takes import resolve_takes
 
@@ -106,8 +107,11 @@ def main(args: argparse.Namespace) -> int:
         for seed in range(args.seeds)
     ]
     backend = make_backend(args, len(jobs))
-    with tqdm(total=len(jobs), desc="episodes", unit="ep") as bar:
-        outcome = run_sweep(jobs, backend, out, resume=args.resume, on_result=bar.update)
+    with (
+        Journal(out, resume=args.resume) as journal,
+        tqdm(total=len(jobs), desc="episodes", unit="ep") as bar,
+    ):
+        outcome = run_sweep(jobs, backend, journal, on_result=bar.update)
 
     from nao_imitation_env.evaluation.plots import plot_summary
     from nao_imitation_env.evaluation.report import write_report
@@ -149,11 +153,16 @@ def main(args: argparse.Namespace) -> int:
 
 def _print_summary(report: dict, out) -> None:
     s = report["summary"]
-    print(f"{s['episodes']} episodes, {s['falls']} falls, {s['limit_violations']} limit violations")
+    print(
+        f"{s['episodes']} episodes, {s['falls']} falls, {s['limit_violations']} limit violations"
+        f", {s['errors']} errors, {s['not_run']} not run"
+    )
     for g in s["by_speed"]:
         hand = "–" if g["hand_error_mm"] is None else f"{g['hand_error_mm']:.1f} mm"
+        rate = "–" if g["fall_rate"] is None else f"{g['fall_rate']:.2f}"
+        errors = f", {g['errors']} errors" if g["errors"] else ""
         print(
-            f"  {g['speed']:g}x: fall rate {g['fall_rate']:.2f} ({g['falls']}/{g['episodes']}), "
-            f"mean hand error {hand}"
+            f"  {g['speed']:g}x: fall rate {rate} ({g['falls']}/{g['episodes']}), "
+            f"mean hand error {hand}{errors}"
         )
     print(f"report: {out / 'report.md'}, {out / 'report.json'}")

@@ -8,7 +8,7 @@ names the file, what went wrong and where. A backend (:mod:`.local_backend`,
 so the rows are the same whichever backend ran them.
 
 :func:`run_sweep` drives a backend: it skips the episodes already in the journal
-(``episodes.jsonl``, :mod:`.journal`) when resuming, appends every row as it arrives, writes
+(``episodes.jsonl``, :mod:`.journal`), appends every row as it arrives, writes
 the episode plots, and on Ctrl-C or a lost worker returns what finished and what did not run.
 
 A row's key (:func:`episode_key`) is ``KEY_FIELDS``, each read with its ``KEY_DEFAULTS`` value
@@ -27,6 +27,7 @@ from typing import Any, Protocol
 
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.evaluation.episode import EpisodeConfig, run_episode
+from nao_imitation_env.evaluation.journal import Journal
 
 #: What makes two rows the same episode (resume skips a job whose key is in the journal).
 KEY_FIELDS: tuple[str, ...] = ("take_file", "speed", "seed", "world", "policy", "control_rate_hz")
@@ -227,49 +228,44 @@ class SweepOutcome:
 def run_sweep(
     jobs: Sequence[EpisodeJob],
     backend: Backend,
-    out_dir: str | os.PathLike,
-    resume: bool = False,
+    journal: Journal,
     on_result: Callable[[int], object] | None = None,
 ) -> SweepOutcome:
-    """Run the jobs not yet in ``out_dir``'s journal (all of them unless ``resume``; the
-    journal must then be absent or empty), appending each row to the journal as it arrives.
+    """Run the jobs not yet in ``journal`` (finished rows in it are kept; errored ones run
+    again), appending each row to it as it arrives; plots go next to it.
 
     ``on_result(n)`` is told of n more rows (a progress bar's ``update``), the resumed ones
-    first. Errored rows in the journal are
-    run again on resume; finished ones are kept."""
-    from nao_imitation_env.evaluation.journal import Journal
-
-    out = Path(out_dir)
+    first."""
+    out = journal.path.parent
     keys = [episode_key(job.identity()) for job in jobs]
-    with Journal(out, resume=resume) as journal:
-        wanted = set(keys)
-        done = {
-            episode_key(row): row
-            for row in journal.rows
-            if "error" not in row and episode_key(row) in wanted
-        }
-        todo = [i for i, key in enumerate(keys) if key not in done]
-        rows: dict[int, dict[str, Any]] = {i: done[k] for i, k in enumerate(keys) if k in done}
-        lost: dict[int, str] = {}
-        interrupted = False
-        if done and on_result is not None:
-            on_result(len(done))
-        try:
-            for result in backend.results([jobs[i] for i in todo]):
-                i = todo[result.index]
-                if result.row is None:
-                    lost[i] = result.lost or "lost"
-                    continue
-                journal.append(result.row)
-                rows[i] = result.row
-                if result.plot_png is not None:
-                    path = out / jobs[i].plot_name
-                    path.parent.mkdir(parents=True, exist_ok=True)
-                    path.write_bytes(result.plot_png)
-                if on_result is not None:
-                    on_result(1)
-        except KeyboardInterrupt:
-            interrupted = True
+    wanted = set(keys)
+    done = {
+        episode_key(row): row
+        for row in journal.rows
+        if "error" not in row and episode_key(row) in wanted
+    }
+    todo = [i for i, key in enumerate(keys) if key not in done]
+    rows: dict[int, dict[str, Any]] = {i: done[k] for i, k in enumerate(keys) if k in done}
+    lost: dict[int, str] = {}
+    interrupted = False
+    if done and on_result is not None:
+        on_result(len(done))
+    try:
+        for result in backend.results([jobs[i] for i in todo]):
+            i = todo[result.index]
+            if result.row is None:
+                lost[i] = result.lost or "lost"
+                continue
+            journal.append(result.row)
+            rows[i] = result.row
+            if result.plot_png is not None:
+                path = out / jobs[i].plot_name
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_bytes(result.plot_png)
+            if on_result is not None:
+                on_result(1)
+    except KeyboardInterrupt:
+        interrupted = True
     not_run = [
         jobs[i].identity() | {"reason": lost.get(i, "interrupted")}
         for i in range(len(jobs))

@@ -1,0 +1,281 @@
+"""Evaluation that loses nothing: the journal, --resume, error rows, Ctrl-C and killed workers.
+
+Real episodes in MuJoCo through ``nao-imitate evaluate``, on short takes: the 4-frame real take
+Meri-020 and bundled demo takes played fast.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import PROJECT_ROOT
+
+from nao_imitation_env.evaluation.journal import JOURNAL, Journal, read_journal
+from nao_imitation_env.evaluation.report import ReportError, check_episode, load_report
+from nao_imitation_env.evaluation.sweep import EpisodeJob, episode_key, error_row
+
+DEMO = PROJECT_ROOT / "mocap" / "demo"
+
+
+@pytest.fixture(scope="module")
+def meri(real_takes_dir) -> Path:
+    return real_takes_dir / "Meri-020.mvnx"
+
+
+@pytest.fixture()
+def truncated(meri, tmp_path) -> Path:
+    """The first 30 kB of a real take: cut off in the middle of a frame."""
+    path = tmp_path / "truncated.mvnx"
+    path.write_bytes(meri.read_bytes()[:30_000])
+    return path
+
+
+def evaluate(*args, **popen) -> subprocess.CompletedProcess | subprocess.Popen:
+    command = [sys.executable, "-m", "nao_imitation_env.cli", "evaluate", *map(str, args)]
+    if popen:
+        return subprocess.Popen(command, cwd=PROJECT_ROOT, text=True, **popen)
+    return subprocess.run(command, capture_output=True, text=True, cwd=PROJECT_ROOT, timeout=600)
+
+
+def journal_lines(out: Path) -> list[str]:
+    path = out / JOURNAL
+    return path.read_text().splitlines() if path.exists() else []
+
+
+def children(pid: int) -> list[int]:
+    """Process ids whose parent is ``pid`` (from /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def pool_workers(pid: int) -> list[int]:
+    """The multiprocessing workers among ``pid``'s children."""
+    found = []
+    for child in children(pid):
+        try:
+            if b"spawn_main" in Path(f"/proc/{child}/cmdline").read_bytes():
+                found.append(child)
+        except OSError:
+            continue
+    return found
+
+
+def still_alive_after(pids: list[int], seconds: float = 10.0) -> list[int]:
+    deadline = time.monotonic() + seconds
+    while [p for p in pids if alive(p)] and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return [p for p in pids if alive(p)]
+
+
+def test_every_episode_is_journalled_and_resume_runs_none_again(meri, tmp_path):
+    out = tmp_path / "out"
+    takes = (meri, DEMO / "left_arm_raise.mvnx")
+    first = evaluate(*takes, "--speeds", "2,3", "--jobs", "2", "--out", out)
+    assert first.returncode == 0, first.stderr
+    lines = journal_lines(out)
+    assert len(lines) == 4
+    rows = [json.loads(line) for line in lines]
+    for row in rows:
+        check_episode(row)
+    assert {(r["take"], r["speed"]) for r in rows} == {
+        (t.stem, s) for t in takes for s in (2.0, 3.0)
+    }
+    report = (out / "report.json").read_text()
+    markdown = (out / "report.md").read_text()
+
+    (out / "report.json").unlink()
+    (out / "report.md").unlink()
+    again = evaluate(*takes, "--speeds", "2,3", "--jobs", "2", "--out", out, "--resume")
+    assert again.returncode == 0, again.stderr
+    assert "resumed: 4 episodes" in again.stdout
+    assert journal_lines(out) == lines  # nothing ran again
+    assert (out / "report.json").read_text() == report  # to the last digit, timings included
+    assert (out / "report.md").read_text() == markdown
+
+    # A wider sweep resumed: only the new seed runs; the report has all of them.
+    wider = evaluate(*takes, "--speeds", "2,3", "--seeds", "2", "--out", out, "--resume")
+    assert wider.returncode == 0, wider.stderr
+    assert journal_lines(out)[:4] == lines and len(journal_lines(out)) == 8
+    assert len(load_report(out / "report.json")["episodes"]) == 8
+
+    # Without --resume an earlier sweep's journal is never overwritten.
+    refused = evaluate(meri, "--out", out)
+    assert refused.returncode == 1
+    assert "--resume" in refused.stderr and len(refused.stderr.strip().splitlines()) == 1
+    assert len(journal_lines(out)) == 8
+
+
+def test_a_torn_last_line_is_dropped_on_resume(meri, tmp_path):
+    out = tmp_path / "out"
+    result = evaluate(meri, "--speeds", "1,2", "--no-plots", "--out", out)
+    assert result.returncode == 0, result.stderr
+    lines = journal_lines(out)
+    # The process was killed while it wrote the second row: half a line at the end.
+    (out / JOURNAL).write_text(lines[0] + "\n" + lines[1][: len(lines[1]) // 2])
+    rows, _ = read_journal(out / JOURNAL)
+    assert [r["speed"] for r in rows] == [json.loads(lines[0])["speed"]]
+    result = evaluate(meri, "--speeds", "1,2", "--no-plots", "--out", out, "--resume")
+    assert result.returncode == 0, result.stderr
+    assert "resumed: 1 episodes" in result.stdout
+    now = journal_lines(out)
+    assert len(now) == 2 and now[0] == lines[0]
+    assert all(json.loads(line) for line in now)  # the torn half was cut off, not appended to
+    assert len(load_report(out / "report.json")["episodes"]) == 2
+
+    # A broken line that is not the last one is not silently skipped.
+    (out / JOURNAL).write_text(lines[0][:40] + "\n" + lines[1] + "\n")
+    with pytest.raises(ReportError, match=f"{JOURNAL}: line 1: not a JSON object"):
+        Journal(out, resume=True)
+
+
+def test_an_unreadable_take_is_an_error_row_and_the_others_run(meri, truncated, tmp_path):
+    out = tmp_path / "out"
+    missing_frames = tmp_path / "empty.mvnx"
+    missing_frames.write_text("")
+    result = evaluate(meri, truncated, missing_frames, "--speeds", "1,2", "--out", out)
+    assert result.returncode == 1
+    report = load_report(out / "report.json")
+    rows = report["episodes"]
+    assert len(rows) == 6
+    good = [r for r in rows if r["take"] == "Meri-020"]
+    assert len(good) == 2 and all("error" not in r and r["fell"] is False for r in good)
+    bad = [r for r in rows if "error" in r]
+    assert {r["take"] for r in bad} == {"truncated", "empty"} and len(bad) == 4
+    for row in bad:
+        assert row["error"].startswith(row["take_file"] + ": ")
+        assert "\n" not in row["error"] and "Traceback" not in row["error"]
+    assert "truncated or malformed XML" in next(r for r in bad if r["take"] == "truncated")["error"]
+    summary = report["summary"]
+    assert (summary["episodes"], summary["errors"], summary["not_run"]) == (2, 4, 0)
+    assert summary["takes"] == ["Meri-020", "empty", "truncated"]
+    assert [g["errors"] for g in summary["by_speed"]] == [2, 2]
+    text = (out / "report.md").read_text()
+    assert "## Errors" in text and "Errors: 4" in text
+    assert sum(line.startswith("| truncated |") for line in text.splitlines()) == 2
+    assert f"{truncated}: truncated or malformed XML" in text
+    # What a person reads: one line per distinct error, no Python repr, no traceback.
+    errors = [line for line in result.stderr.splitlines() if "error:" in line]
+    assert len(errors) == 2 and all(line.endswith("(2 episodes)") for line in errors)
+    assert "Traceback" not in result.stderr and "{'error'" not in result.stderr + result.stdout
+
+
+def test_an_episode_that_raises_is_an_error_row(meri, tmp_path):
+    """A real SB3 policy trained for another observation loads, then fails at its first step."""
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3 import PPO
+
+    class Other(gym.Env):
+        observation_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    policy = tmp_path / "other_env_policy.zip"
+    PPO("MlpPolicy", Other(), n_steps=8, batch_size=8, device="cpu").save(policy)
+    out = tmp_path / "out"
+    result = evaluate(meri, "--speeds", "1,2", "--policy", policy, "--no-plots", "--out", out)
+    assert result.returncode == 1
+    rows = load_report(out / "report.json")["episodes"]
+    assert len(rows) == 2 and all("error" in r for r in rows)
+    for row in rows:
+        assert row["policy"] == str(policy)
+        error = row["error"]
+        assert error.startswith(f"{meri} at {row['speed']:g}x seed 0: ValueError: ")
+        assert "take time 0.00 s" in error and "in nao_imitation_env/" in error
+        assert "\n" not in error
+    assert "Traceback" not in result.stderr
+
+
+def test_error_rows_name_the_code_line_of_an_unexpected_exception():
+    job = EpisodeJob("mocap/x.mvnx", 1.5, 2)
+    try:
+        {}["missing"]
+    except KeyError as exc:
+        row = error_row(job, exc, take_time_s=1.234)
+    assert row["error"].startswith(
+        "mocap/x.mvnx at 1.5x seed 2: KeyError: 'missing' (take time 1.23"
+    )
+    assert "test_sweep.py:" in row["error"]
+    assert episode_key(row) == episode_key(job.identity())
+    check_episode(row)
+
+
+def run_until_first_episode(out: Path, *args) -> subprocess.Popen:
+    """Start a sweep of 8 demo episodes on two workers; return once one has finished."""
+    process = evaluate(
+        DEMO / "squat.mvnx", DEMO / "kick.mvnx", "--speeds", "1,1.5", "--seeds", "2",
+        "--jobs", "2", "--no-plots", "--out", out, *args,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    deadline = time.monotonic() + 300
+    while not journal_lines(out):
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    return process
+
+
+def test_ctrl_c_keeps_what_finished_and_lists_the_rest(tmp_path):
+    out = tmp_path / "out"
+    process = run_until_first_episode(out)
+    workers = pool_workers(process.pid)
+    assert len(workers) == 2
+    process.send_signal(signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    report = load_report(out / "report.json")
+    finished, not_run = report["episodes"], report["not_run"]
+    assert finished and not_run and len(finished) + len(not_run) == 8
+    assert len(journal_lines(out)) == len(finished)
+    assert all(r["reason"] == "interrupted" for r in not_run)
+    assert report["summary"]["not_run"] == len(not_run)
+    assert "## Not run" in (out / "report.md").read_text()
+    assert "episodes not run" in stderr and "Traceback" not in stderr
+    assert not still_alive_after(workers)  # the workers were stopped
+    # --resume runs exactly the episodes that did not finish.
+    result = evaluate(
+        DEMO / "squat.mvnx", DEMO / "kick.mvnx", "--speeds", "1,1.5", "--seeds", "2",
+        "--jobs", "2", "--no-plots", "--out", out, "--resume",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert len(journal_lines(out)) == 8
+    report = load_report(out / "report.json")
+    assert len(report["episodes"]) == 8 and report["not_run"] == []
+
+
+def test_a_killed_worker_keeps_what_finished(tmp_path):
+    out = tmp_path / "out"
+    process = run_until_first_episode(out)
+    workers = pool_workers(process.pid)
+    assert len(workers) == 2
+    os.kill(workers[0], signal.SIGKILL)
+    stdout, stderr = process.communicate(timeout=120)
+    assert process.returncode == 1, stderr
+    report = load_report(out / "report.json")
+    assert report["episodes"] and report["not_run"]
+    assert len(report["episodes"]) + len(report["not_run"]) == 8
+    assert len(journal_lines(out)) == len(report["episodes"])
+    assert any("worker process died" in r["reason"] for r in report["not_run"])
+    assert not still_alive_after(workers)
