@@ -57,7 +57,7 @@ def test_report_json_has_every_field_and_a_per_speed_summary(standing_episode, t
     ]
     report = write_report(tmp_path, episodes)
     on_disk = json.loads((tmp_path / "report.json").read_text())
-    assert set(on_disk) == {"episodes", "summary"}
+    assert set(on_disk) == {"episodes", "not_run", "summary"}
     assert on_disk == load_report(tmp_path / "report.json")
     assert len(on_disk["episodes"]) == 5
     for e in on_disk["episodes"]:
@@ -99,6 +99,38 @@ def test_report_markdown_has_readable_tables(standing_episode, tmp_path):
         lines = [line for line in block.splitlines() if line.startswith("|")]
         if lines:
             assert len({line.count("|") for line in lines}) == 1, block
+
+
+def test_errored_and_not_run_episodes_are_counted_and_listed(standing_episode, tmp_path):
+    ident = {"take": "squat", "speed": 2.0, "seed": 1, "policy": "none"}
+    rows = [
+        episode(standing_episode),
+        episode(standing_episode, speed=2.0, fell=True, fall_time_s=1.0),
+        ident | {"error": "mocap/squat.mvnx: frame 12 (time 200 ms): <position> is missing"},
+    ]
+    not_run = [ident | {"seed": 2, "reason": "interrupted"}]
+    report = write_report(tmp_path, rows, not_run=not_run)
+    assert load_report(tmp_path / "report.json") == report
+    summary = report["summary"]
+    assert (summary["episodes"], summary["errors"], summary["not_run"]) == (2, 1, 1)
+    assert summary["takes"] == ["both_arms_raise", "squat"]
+    slow, fast = summary["by_speed"]
+    assert (slow["episodes"], slow["errors"]) == (1, 0)
+    # The errored episode is counted, not taken for one that did not fall.
+    assert (fast["episodes"], fast["errors"], fast["falls"], fast["fall_rate"]) == (1, 1, 1, 1.0)
+    assert report["not_run"] == not_run
+    text = (tmp_path / "report.md").read_text()
+    assert "Errors: 1" in text and "Not run: 1" in text
+    assert "## Errors" in text and "<position> is missing" in text
+    assert "## Not run" in text and "squat at 2x, seed 2, policy none: interrupted" in text
+    for block in text.split("\n\n"):
+        lines = [line for line in block.splitlines() if line.startswith("|")]
+        if lines:
+            assert len({line.count("|") for line in lines}) == 1, block
+    with pytest.raises(ReportError, match="error must be one non-empty line"):
+        write_report(tmp_path, [ident | {"error": "two\nlines"}])
+    with pytest.raises(ReportError, match="not_run 0: missing reason"):
+        write_report(tmp_path, [], not_run=[ident])
 
 
 def test_bad_episode_records_are_refused_with_the_field_named(standing_episode, tmp_path):

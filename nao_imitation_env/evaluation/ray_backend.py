@@ -18,9 +18,7 @@ from pathlib import Path
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.evaluation.sweep import EpisodeJob, Result, error_row, run_job
 
-INSTALL_HINT = (
-    "--backend ray needs Ray: pip install -e '.[cluster]' (or pip install 'ray[default]')"
-)
+INSTALL_HINT = "--backend ray needs Ray: pip install -e '.[cluster]' (or pip install ray)"
 
 
 class RayBackendError(NaoImitationError):
