@@ -79,17 +79,21 @@ def test_ray_report_equals_local_report(ray_address, real_takes_dir, truncated, 
         EpisodeJob(meri, 2.0, 1, plot=True),
         EpisodeJob(str(DEMO / "single_leg_stance_left.mvnx"), 3.0, 0),
         EpisodeJob(str(truncated), 1.0, 0),
+        # Workers load the policy from its bytes in the object store (Ray) or the file (local).
+        EpisodeJob(meri, 1.5, 0, policy=str(PROJECT_ROOT / "policies/ppo_bundled_fast/model.zip")),
     ]
     reports = {}
     for name, backend in (("local", LocalBackend(2)), ("ray", RayBackend())):
         with Journal(tmp_path / name) as journal:
             outcome = run_sweep(jobs, backend, journal)
         assert not outcome.not_run and not outcome.interrupted
-        assert len(journal_lines(tmp_path / name)) == 4
+        assert len(journal_lines(tmp_path / name)) == len(jobs)
         reports[name] = build_report(outcome.rows)
     local, ray = reports["local"], reports["ray"]
     assert without_timing(ray) == without_timing(local)
-    rows = {e["take"]: e for e in ray["episodes"]}
+    rows = {e["take"]: e for e in ray["episodes"] if e["policy"] == "none"}
+    with_policy = [e for e in ray["episodes"] if e["policy"] != "none"]
+    assert len(with_policy) == 1 and "error" not in with_policy[0]
     assert rows["single_leg_stance_left"]["ticks"] > 50  # the episode really ran
     assert rows["single_leg_stance_left"]["fell"] is False
     assert rows["truncated"]["error"].startswith(f"{truncated}: truncated or malformed XML")
@@ -123,6 +127,28 @@ def test_evaluate_on_a_running_cluster_retries_a_killed_worker(ray_address, tmp_
     assert {e["take"] for e in report["episodes"]} == {"kick", "squat"}
     assert report["not_run"] == [] and len(journal_lines(out)) == 2
     assert all("error" not in e and e["ticks"] > 100 for e in report["episodes"])
+
+
+def test_ctrl_c_on_a_cluster_keeps_what_finished(ray_address, tmp_path):
+    out = tmp_path / "out"
+    process = evaluate(
+        DEMO / "squat.mvnx", DEMO / "kick.mvnx", "--speeds", "1.5,2", "--seeds", "2",
+        "--no-plots", "--backend", "ray", "--ray-address", ray_address, "--out", out,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    deadline = time.monotonic() + 300
+    while not journal_lines(out):
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    report = load_report(out / "report.json")
+    assert report["episodes"] and report["not_run"]
+    assert len(report["episodes"]) + len(report["not_run"]) == 8
+    assert len(journal_lines(out)) == len(report["episodes"])
+    assert "Traceback" not in stderr
 
 
 def test_without_ray_the_backend_says_how_to_install_it(real_takes_dir, tmp_path):

@@ -116,7 +116,9 @@ def test_every_episode_is_journalled_and_resume_runs_none_again(meri, tmp_path):
     assert (out / "report.md").read_text() == markdown
 
     # A wider sweep resumed: only the new seed runs; the report has all of them.
-    wider = evaluate(*takes, "--speeds", "2,3", "--seeds", "2", "--out", out, "--resume")
+    wider = evaluate(
+        *takes, "--speeds", "2,3", "--seeds", "2", "--jobs", "1", "--out", out, "--resume"
+    )
     assert wider.returncode == 0, wider.stderr
     assert journal_lines(out)[:4] == lines and len(journal_lines(out)) == 8
     assert len(load_report(out / "report.json")["episodes"]) == 8
@@ -195,14 +197,17 @@ def test_an_episode_that_raises_is_an_error_row(meri, tmp_path):
     policy = tmp_path / "other_env_policy.zip"
     PPO("MlpPolicy", Other(), n_steps=8, batch_size=8, device="cpu").save(policy)
     out = tmp_path / "out"
-    result = evaluate(meri, "--speeds", "1,2", "--policy", policy, "--no-plots", "--out", out)
+    result = evaluate(
+        meri, DEMO / "squat.mvnx", "--speeds", "2", "--policy", policy, "--no-plots",
+        "--jobs", "1", "--out", out,
+    )  # fmt: skip
     assert result.returncode == 1
     rows = load_report(out / "report.json")["episodes"]
     assert len(rows) == 2 and all("error" in r for r in rows)
     for row in rows:
         assert row["policy"] == str(policy)
         error = row["error"]
-        assert error.startswith(f"{meri} at {row['speed']:g}x seed 0: ValueError: ")
+        assert error.startswith(f"{row['take_file']} at 2x seed 0: ValueError: ")
         assert "take time 0.00 s" in error and "in nao_imitation_env/" in error
         assert "\n" not in error
     assert "Traceback" not in result.stderr
@@ -225,7 +230,7 @@ def test_error_rows_name_the_code_line_of_an_unexpected_exception():
 def run_until_first_episode(out: Path, *args) -> subprocess.Popen:
     """Start a sweep of 8 demo episodes on two workers; return once one has finished."""
     process = evaluate(
-        DEMO / "squat.mvnx", DEMO / "kick.mvnx", "--speeds", "1,1.5", "--seeds", "2",
+        DEMO / "squat.mvnx", DEMO / "kick.mvnx", "--speeds", "2,3", "--seeds", "2",
         "--jobs", "2", "--no-plots", "--out", out, *args,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )  # fmt: skip
@@ -237,14 +242,15 @@ def run_until_first_episode(out: Path, *args) -> subprocess.Popen:
     return process
 
 
-def test_ctrl_c_keeps_what_finished_and_lists_the_rest(tmp_path):
+@pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_ctrl_c_keeps_what_finished_and_lists_the_rest(tmp_path, signum, status):
     out = tmp_path / "out"
     process = run_until_first_episode(out)
     workers = pool_workers(process.pid)
     assert len(workers) == 2
-    process.send_signal(signal.SIGINT)
+    process.send_signal(signum)
     stdout, stderr = process.communicate(timeout=120)
-    assert process.returncode == 130, stderr
+    assert process.returncode == status, stderr
     report = load_report(out / "report.json")
     finished, not_run = report["episodes"], report["not_run"]
     assert finished and not_run and len(finished) + len(not_run) == 8
@@ -254,9 +260,11 @@ def test_ctrl_c_keeps_what_finished_and_lists_the_rest(tmp_path):
     assert "## Not run" in (out / "report.md").read_text()
     assert "episodes not run" in stderr and "Traceback" not in stderr
     assert not still_alive_after(workers)  # the workers were stopped
+    if signum != signal.SIGINT:
+        return
     # --resume runs exactly the episodes that did not finish.
     result = evaluate(
-        DEMO / "squat.mvnx", DEMO / "kick.mvnx", "--speeds", "1,1.5", "--seeds", "2",
+        DEMO / "squat.mvnx", DEMO / "kick.mvnx", "--speeds", "2,3", "--seeds", "2",
         "--jobs", "2", "--no-plots", "--out", out, "--resume",
     )  # fmt: skip
     assert result.returncode == 0, result.stderr

@@ -1,7 +1,7 @@
 """``nao-imitate evaluate``: every take at every speed and seed, in parallel; report and plots.
 
 Exit status: 0 when every episode ran, 1 when one errored or did not run, 130 after Ctrl-C
-(the report then holds what finished and lists the rest as not run)."""
+and 143 after SIGTERM (the report then holds what finished and lists the rest as not run)."""
 
 from __future__ import annotations
 
@@ -76,6 +76,7 @@ def make_backend(args: argparse.Namespace, episodes: int):
 
 
 def main(args: argparse.Namespace) -> int:
+    import signal
     import sys
     from collections import Counter
     from pathlib import Path
@@ -107,11 +108,21 @@ def main(args: argparse.Namespace) -> int:
         for seed in range(args.seeds)
     ]
     backend = make_backend(args, len(jobs))
-    with (
-        Journal(out, resume=args.resume) as journal,
-        tqdm(total=len(jobs), desc="episodes", unit="ep") as bar,
-    ):
-        outcome = run_sweep(jobs, backend, journal, on_result=bar.update)
+    terminated = []
+
+    def stop_on_sigterm(signum, frame):  # `kill PID` stops the sweep as Ctrl-C does
+        terminated.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop_on_sigterm)
+    try:
+        with (
+            Journal(out, resume=args.resume) as journal,
+            tqdm(total=len(jobs), desc="episodes", unit="ep") as bar,
+        ):
+            outcome = run_sweep(jobs, backend, journal, on_result=bar.update)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
     from nao_imitation_env.evaluation.plots import plot_summary
     from nao_imitation_env.evaluation.report import write_report
@@ -147,7 +158,7 @@ def main(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     if outcome.interrupted:
-        return 130
+        return 143 if terminated else 130
     return 1 if errors or outcome.not_run else 0
 
 

@@ -12,6 +12,8 @@ write them. A task whose retries ran out is yielded as ``lost``.
 from __future__ import annotations
 
 import logging
+import signal
+import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -58,6 +60,8 @@ class RayBackend:
 
         if ray.is_initialized():
             return False
+        # ray.init makes SIGTERM exit at once; the sweep keeps its own handling (it reports).
+        sigterm = signal.getsignal(signal.SIGTERM)
         try:
             ray.init(
                 address=self.address,
@@ -71,6 +75,9 @@ class RayBackend:
             text = " ".join(str(exc).split())[:300]
             where = f"--ray-address {self.address}" if self.address else "a local Ray instance"
             raise RayBackendError(f"{where}: cannot start or reach Ray: {text}") from None
+        finally:
+            if threading.current_thread() is threading.main_thread() and sigterm is not None:
+                signal.signal(signal.SIGTERM, sigterm)
         return True
 
     def results(self, jobs: Sequence[EpisodeJob]) -> Iterator[Result]:

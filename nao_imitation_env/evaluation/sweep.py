@@ -62,9 +62,14 @@ class EpisodeJob:
         return Path(self.take_file).stem
 
     @property
+    def world(self) -> Any:
+        return getattr(self.config, "world", KEY_DEFAULTS["world"])
+
+    @property
     def plot_name(self) -> str:
-        """The plot's file, relative to the report folder."""
-        return f"episodes/{self.take}_{self.speed:g}x_seed{self.seed}.png"
+        """The plot's file, relative to the report folder (the world named unless nominal)."""
+        world = "" if self.world == KEY_DEFAULTS["world"] else f"_{self.world}"
+        return f"episodes/{self.take}_{self.speed:g}x_seed{self.seed}{world}.png"
 
     def identity(self) -> dict[str, Any]:
         """The fields that say which episode this is (report fields, then the key's)."""
@@ -74,7 +79,7 @@ class EpisodeJob:
             "seed": int(self.seed),
             "policy": self.policy,
             "take_file": self.take_file,
-            "world": getattr(self.config, "world", KEY_DEFAULTS["world"]),
+            "world": self.world,
             "control_rate_hz": self.config.control_rate_hz,
         }
 
