@@ -89,10 +89,8 @@ class EpisodeJob:
 
 def episode_key(row: dict[str, Any]) -> tuple:
     """The key of a row or record: its ``KEY_FIELDS`` (defaults where absent)."""
-    return tuple(
-        float(row[f]) if f in ("speed", "control_rate_hz") else row.get(f, KEY_DEFAULTS.get(f))
-        for f in KEY_FIELDS
-    )
+    values = (row.get(f, KEY_DEFAULTS.get(f)) for f in KEY_FIELDS)
+    return tuple(float(v) if isinstance(v, int | float) else v for v in values)
 
 
 # -- one episode, in a worker ------------------------------------------------------------------
