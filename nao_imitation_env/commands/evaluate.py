@@ -30,8 +30,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--out", required=True, metavar="DIR", help="folder for the report")
     parser.add_argument(
-        "--jobs", type=int, default=0, help="worker processes (default: one per core)"
-    )
+        "--jobs", type=int, default=0,
+        help="worker processes (default: one per core); with --backend ray and no "
+        "--ray-address, the CPUs of the local Ray instance",
+    )  # fmt: skip
     parser.add_argument("--no-plots", action="store_true", help="skip the per-episode plots")
     parser.add_argument(
         "--backend", choices=("local", "ray"), default="local",
