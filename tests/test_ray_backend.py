@@ -47,7 +47,13 @@ def ray_address():
     """A local Ray instance with 2 CPUs; after the module, Ray and all its processes are gone."""
     import ray
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
+    ray.init(
+        address="local",  # a new instance, whatever else runs on this machine
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        logging_level=logging.ERROR,
+    )
     try:
         yield ray.get_runtime_context().gcs_address
     finally:

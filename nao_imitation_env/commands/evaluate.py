@@ -78,7 +78,6 @@ def make_backend(args: argparse.Namespace, episodes: int):
 
 
 def main(args: argparse.Namespace) -> int:
-    import signal
     import sys
     from collections import Counter
     from pathlib import Path
@@ -110,21 +109,11 @@ def main(args: argparse.Namespace) -> int:
         for seed in range(args.seeds)
     ]
     backend = make_backend(args, len(jobs))
-    terminated = []
-
-    def stop_on_sigterm(signum, frame):  # `kill PID` stops the sweep as Ctrl-C does
-        terminated.append(signum)
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, stop_on_sigterm)
-    try:
-        with (
-            Journal(out, resume=args.resume) as journal,
-            tqdm(total=len(jobs), desc="episodes", unit="ep") as bar,
-        ):
-            outcome = run_sweep(jobs, backend, journal, on_result=bar.update)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    with (
+        Journal(out, resume=args.resume) as journal,
+        tqdm(total=len(jobs), desc="episodes", unit="ep") as bar,
+    ):
+        outcome = run_sweep(jobs, backend, journal, on_result=bar.update)
 
     from nao_imitation_env.evaluation.plots import plot_summary
     from nao_imitation_env.evaluation.report import write_report
@@ -160,7 +149,7 @@ def main(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     if outcome.interrupted:
-        return 143 if terminated else 130
+        return 128 + outcome.signal  # 130 after Ctrl-C, 143 after SIGTERM
     return 1 if errors or outcome.not_run else 0
 
 

@@ -36,7 +36,8 @@ class RayBackend:
 
     Args:
         address: a Ray cluster (``auto``, ``HOST:6379``, ``ray://HOST:10001``); None starts a
-            local Ray instance for the sweep (or uses the one this process already started).
+            new local Ray instance for the sweep (or uses the one this process already
+            started), even where a cluster runs on this machine.
         num_cpus: CPUs of a local instance (None: all).
         max_retries: times a task is run again after its worker died.
     """
@@ -64,7 +65,7 @@ class RayBackend:
         sigterm = signal.getsignal(signal.SIGTERM)
         try:
             ray.init(
-                address=self.address,
+                address=self.address or "local",  # "local": a new instance, not `ray start`'s
                 num_cpus=None if self.address else self.num_cpus,
                 include_dashboard=False if not self.address else None,
                 log_to_driver=False,

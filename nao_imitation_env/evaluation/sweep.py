@@ -9,7 +9,8 @@ so the rows are the same whichever backend ran them.
 
 :func:`run_sweep` drives a backend: it skips the episodes already in the journal
 (``episodes.jsonl``, :mod:`.journal`), appends every row as it arrives, writes
-the episode plots, and on Ctrl-C or a lost worker returns what finished and what did not run.
+the episode plots, and on Ctrl-C, SIGTERM or a lost worker returns what finished and what did
+not run.
 
 A row's key (:func:`episode_key`) is ``KEY_FIELDS``, each read with its ``KEY_DEFAULTS`` value
 where a record has no such field.
@@ -19,8 +20,11 @@ from __future__ import annotations
 
 import io
 import os
+import signal
+import threading
 import traceback
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -220,12 +224,57 @@ class Backend(Protocol):
 class SweepOutcome:
     """``rows``: finished and errored episodes (resumed ones included), in job order;
     ``not_run``: identity and ``reason`` of the others; ``resumed``: rows from the journal;
-    ``interrupted``: the sweep was stopped by Ctrl-C."""
+    ``signal``: the signal that stopped the sweep (SIGINT for Ctrl-C, SIGTERM), else None."""
 
     rows: list[dict[str, Any]]
     not_run: list[dict[str, Any]]
     resumed: int = 0
-    interrupted: bool = False
+    signal: int | None = None
+
+    @property
+    def interrupted(self) -> bool:
+        return self.signal is not None
+
+
+class _Interrupts:
+    """While active, SIGINT and SIGTERM raise KeyboardInterrupt, except inside :meth:`atomic`,
+    which defers them to its end (so a row is in both the journal and the outcome, or in
+    neither). A SIGINT that was ignored (a background job) stays ignored. Main thread only."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._atomic = False
+        self._pending = False
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _Interrupts:
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                if signal.getsignal(signum) is not signal.SIG_IGN:
+                    self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+    def _handle(self, signum: int, frame) -> None:
+        self.signum = signum
+        if self._atomic:
+            self._pending = True
+            return
+        raise KeyboardInterrupt
+
+    @contextmanager
+    def atomic(self) -> Iterator[None]:
+        self._atomic = True
+        try:
+            yield
+        finally:
+            self._atomic = False
+            if self._pending:
+                self._pending = False
+                raise KeyboardInterrupt
 
 
 def run_sweep(
@@ -237,6 +286,7 @@ def run_sweep(
     """Run the jobs not yet in ``journal`` (finished rows in it are kept; errored ones run
     again), appending each row to it as it arrives; plots go next to it.
 
+    Ctrl-C or SIGTERM stops the backend and returns what finished (``signal`` says which).
     ``on_result(n)`` is told of n more rows (a progress bar's ``update``), the resumed ones
     first."""
     out = journal.path.parent
@@ -250,25 +300,28 @@ def run_sweep(
     todo = [i for i, key in enumerate(keys) if key not in done]
     rows: dict[int, dict[str, Any]] = {i: done[k] for i, k in enumerate(keys) if k in done}
     lost: dict[int, str] = {}
-    interrupted = False
     if done and on_result is not None:
         on_result(len(done))
-    try:
-        for result in backend.results([jobs[i] for i in todo]):
-            i = todo[result.index]
-            if result.row is None:
-                lost[i] = result.lost or "lost"
-                continue
-            journal.append(result.row)
-            rows[i] = result.row
-            if result.plot_png is not None:
-                path = out / jobs[i].plot_name
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_bytes(result.plot_png)
-            if on_result is not None:
-                on_result(1)
-    except KeyboardInterrupt:
-        interrupted = True
+    with _Interrupts() as interrupts:
+        try:
+            for result in backend.results([jobs[i] for i in todo]):
+                i = todo[result.index]
+                if result.row is None:
+                    lost[i] = result.lost or "lost"
+                    continue
+                with interrupts.atomic():
+                    journal.append(result.row)
+                    rows[i] = result.row
+                if result.plot_png is not None:
+                    path = out / jobs[i].plot_name
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    path.write_bytes(result.plot_png)
+                if on_result is not None:
+                    on_result(1)
+        except KeyboardInterrupt:
+            interrupts.signum = interrupts.signum or signal.SIGINT
+        else:
+            interrupts.signum = None
     not_run = [
         jobs[i].identity() | {"reason": lost.get(i, "interrupted")}
         for i in range(len(jobs))
@@ -278,5 +331,5 @@ def run_sweep(
         rows=[rows[i] for i in sorted(rows)],
         not_run=not_run,
         resumed=len(done),
-        interrupted=interrupted,
+        signal=interrupts.signum,
     )
