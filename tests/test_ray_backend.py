@@ -17,11 +17,12 @@ import pytest
 from conftest import PROJECT_ROOT
 from test_sweep import DEMO, children, evaluate, journal_lines, still_alive_after
 
+from nao_imitation_env.evaluation.job import EpisodeJob
 from nao_imitation_env.evaluation.journal import Journal
 from nao_imitation_env.evaluation.local_backend import LocalBackend
 from nao_imitation_env.evaluation.ray_backend import RayBackend
 from nao_imitation_env.evaluation.report import build_report, load_report
-from nao_imitation_env.evaluation.sweep import EpisodeJob, run_sweep
+from nao_imitation_env.evaluation.sweep import run_sweep
 
 TIMING = ("step_ms_median", "step_ms_p99")
 

@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 from conftest import PROJECT_ROOT
 
+from nao_imitation_env.evaluation.job import EpisodeJob, episode_key, error_row
 from nao_imitation_env.evaluation.journal import JOURNAL, Journal, read_journal
 from nao_imitation_env.evaluation.report import ReportError, check_episode, load_report
-from nao_imitation_env.evaluation.sweep import EpisodeJob, episode_key, error_row
 
 DEMO = PROJECT_ROOT / "mocap" / "demo"
 

@@ -86,8 +86,9 @@ def main(args: argparse.Namespace) -> int:
 
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.evaluation.episode import EpisodeConfig
+    from nao_imitation_env.evaluation.job import EpisodeJob
     from nao_imitation_env.evaluation.journal import Journal
-    from nao_imitation_env.evaluation.sweep import EpisodeJob, run_sweep
+    from nao_imitation_env.evaluation.sweep import run_sweep
     from nao_imitation_env.evaluation.takes import resolve_takes
 
     speeds = parse_speeds(args.speeds)

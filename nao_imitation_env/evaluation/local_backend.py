@@ -14,7 +14,8 @@ from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 
-from nao_imitation_env.evaluation.sweep import EpisodeJob, Result, run_job
+from nao_imitation_env.evaluation.job import EpisodeJob, run_job
+from nao_imitation_env.evaluation.sweep import Result
 
 
 def _ignore_sigint() -> None:

@@ -4,7 +4,7 @@ Ray schedules the tasks (one CPU each), retries a task whose worker died (``max_
 carries the inputs: the driver reads each take once and puts the parsed
 :class:`~nao_imitation_env.human.take.Take` in the object store, and a policy file's bytes,
 so workers need not see the files. Workers need the project installed (same version, same
-Python); they run :func:`~.sweep.run_job`, so a row is the same as with the local backend. A
+Python); they run :func:`~.job.run_job`, so a row is the same as with the local backend. A
 take that cannot be read becomes error rows on the driver, exactly as a local worker would
 write them. A task whose retries ran out is yielded as ``lost``.
 """
@@ -18,7 +18,8 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from nao_imitation_env.errors import NaoImitationError
-from nao_imitation_env.evaluation.sweep import EpisodeJob, Result, error_row, run_job
+from nao_imitation_env.evaluation.job import EpisodeJob, error_row, run_job
+from nao_imitation_env.evaluation.sweep import Result
 
 INSTALL_HINT = "--backend ray needs Ray: pip install -e '.[cluster]' (or pip install ray)"
 
