@@ -7,10 +7,11 @@ import json
 import math
 import os
 import platform
+import sys
 
 HELP = (
-    "imitate one MVNX take (default: the bundled both_arms_raise demo) in closed loop on the "
-    "simulated NAO and print the metrics; exit status 1 if it fell"
+    "imitate one MVNX take (default: the bundled both_arms_raise demo) or the live MVN stream "
+    "(--listen) in closed loop on the simulated NAO and print the metrics; exit status 1 if it fell"
 )
 
 
@@ -28,6 +29,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--viewer", action="store_true", help="watch in MuJoCo's viewer (display)")
     parser.add_argument("--video", metavar="OUT.mp4", help="render the robot beside the human")
     parser.add_argument("--json", action="store_true", help="print the episode record as JSON")
+    live = parser.add_argument_group("live stream (real time, paced to the wall clock)")
+    live.add_argument(
+        "--listen", metavar="[ADDR:]PORT",
+        help="drive the simulated NAO from the MVN UDP stream on this port (address 127.0.0.1 "
+        "unless given); the person stands in N-pose for the first second",
+    )  # fmt: skip
+    live.add_argument("--seconds", type=float, metavar="S", help="stop after S seconds")
+    live.add_argument("--record", metavar="DIR", help="keep the session in DIR (see deploy)")
+    live.add_argument(
+        "--allow-sender", action="append", metavar="ADDR",
+        help="accept the stream only from this host (repeatable; default: any)",
+    )  # fmt: skip
 
 
 def format_record(r: dict) -> str:
@@ -85,6 +98,11 @@ def main(args: argparse.Namespace) -> int:
         from nao_imitation_env.evaluation.video import prefer_headless_gl
 
         prefer_headless_gl()  # before MuJoCo is imported
+    if args.listen is not None:
+        return _main_live(args)
+    for name in ("seconds", "record", "allow_sender"):
+        if getattr(args, name) is not None:
+            raise NaoImitationError(f"--{name.replace('_', '-')} needs --listen")
 
     from nao_imitation_env.evaluation.episode import EpisodeConfig, RealTimePacer, run_episode
     from nao_imitation_env.evaluation.takes import DEFAULT_TAKE, resolve_takes
@@ -159,3 +177,58 @@ class _Hooks:
             self.video.close()
         if self.viewer is not None:
             self.viewer.close()
+
+
+class _NoPacer:
+    """The real-time loop paces itself; the viewer must not wait on top."""
+
+    def __init__(self, period_s: float) -> None:
+        pass
+
+    def wait(self) -> None:
+        pass
+
+
+class _LiveView:
+    """What :class:`_Hooks` reads of a loop, for the real-time loop on MuJoCo."""
+
+    def __init__(self, loop) -> None:
+        self.sim = loop.transport
+        self.truth = loop.transport.ground_truth()
+        pose = loop.last.pose if loop.last is not None else None
+        self.frame = None if pose is None else pose.frame
+
+
+def _main_live(args: argparse.Namespace) -> int:
+    """``run --listen``: the real-time loop on the simulated NAO, paced to the wall clock."""
+    from nao_imitation_env.errors import NaoImitationError
+    from nao_imitation_env.realtime.session import build_and_run, exit_status
+
+    if args.take is not None:
+        raise NaoImitationError("give a TAKE or --listen, not both")
+    if args.policy != "none":
+        raise NaoImitationError("--policy is not available with --listen yet")
+    from nao_imitation_env.transport.mujoco_sim import MujocoTransport
+
+    hooks = _Hooks(video_path=args.video, viewer=args.viewer, pacer_cls=_NoPacer)
+
+    def on_tick(loop) -> None:
+        if args.video or args.viewer:
+            hooks(_LiveView(loop))
+
+    try:
+        record = build_and_run(
+            lambda nao: MujocoTransport(nao, control_rate_hz=args.rate),
+            listen=args.listen,
+            rate_hz=args.rate,
+            seconds=args.seconds,
+            record_dir=args.record,
+            allow_senders=args.allow_sender,
+            as_json=args.json,
+            on_tick=on_tick,
+        )
+    finally:
+        hooks.close()
+    if args.video and not args.json:
+        print(f"video: {args.video} ({hooks.video_frames} frames)", file=sys.stderr)
+    return exit_status(record)

@@ -18,6 +18,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--speed", type=float, default=1.0, help="playback speed, times real time (default 1)"
     )
     parser.add_argument("--loop", action="store_true", help="start again after the last frame")
+    parser.add_argument(
+        "--hold", type=float, default=0.0, metavar="S",
+        help="first send the take's first frame for S seconds, as a person standing in the "
+        "start pose (a live session calibrates on its first second)",
+    )  # fmt: skip
     parser.add_argument("--character", type=int, default=0, help="character id (default 0)")
     parser.add_argument(
         "--unit",
@@ -31,14 +36,17 @@ def main(args: argparse.Namespace) -> int:
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.human.addresses import parse_host_port
     from nao_imitation_env.human.mvnx import read_mvnx
-    from nao_imitation_env.human.replayer import MvnReplayer
+    from nao_imitation_env.human.replayer import MvnReplayer, held_then_played
 
     if not (math.isfinite(args.speed) and args.speed > 0.0):
         raise NaoImitationError(f"--speed {args.speed}: must be a positive number")
     host, port = parse_host_port(args.to)
     if not 0 <= args.character <= 255:
         raise NaoImitationError(f"--character {args.character}: must be 0..255")
+    if not (math.isfinite(args.hold) and args.hold >= 0.0):
+        raise NaoImitationError(f"--hold {args.hold}: must be a number >= 0")
     take = read_mvnx(args.file)
+    frames = held_then_played(take, args.hold) if args.hold > 0.0 else take
     loop = " in a loop (Ctrl-C stops)" if args.loop else ""
     print(
         f"streaming {args.file}: {take.num_frames} frames at {take.frame_rate:g} Hz x "
@@ -47,7 +55,7 @@ def main(args: argparse.Namespace) -> int:
         flush=True,
     )
     with MvnReplayer(host, port, character_id=args.character, position_unit=args.unit) as replayer:
-        stats = replayer.play(take, speed=args.speed, loop=args.loop)
+        stats = replayer.play(frames, speed=args.speed, loop=args.loop)
     print(
         f"sent {stats.samples} samples ({stats.datagrams} datagrams, {stats.bytes} bytes) "
         f"in {stats.duration_s:.2f} s; {stats.late} frames sent late",

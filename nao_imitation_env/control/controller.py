@@ -55,7 +55,7 @@ from nao_imitation_env.control.state import JointCommand, RobotState
 from nao_imitation_env.hqp import HierarchicalQP, SolveResult
 from nao_imitation_env.hqp.joints import one_dof_joint_names
 from nao_imitation_env.human.frame import HumanFrame
-from nao_imitation_env.retarget import RetargetConfig, Retargeter, Targets
+from nao_imitation_env.retarget import HumanCalibration, RetargetConfig, Retargeter, Targets
 from nao_imitation_env.retarget.geometry import rot_z
 from nao_imitation_env.robot import constants as nao
 from nao_imitation_env.robot.model import NaoModel
@@ -277,13 +277,19 @@ class Controller:
         self.last: StepInfo | None = None
         self._q: np.ndarray | None = None
 
-    def reset(self, state: RobotState, last_command_rad: np.ndarray | None = None) -> None:
+    def reset(
+        self,
+        state: RobotState,
+        last_command_rad: np.ndarray | None = None,
+        calibration: HumanCalibration | None = None,
+    ) -> None:
         """Start from the measured joint angles, the soles put flat on the floor.
 
         The controller's world is the floor frame midway between the soles; the balance filter
-        starts at the plan's CoM; the retargeter recalibrates on the next human frames. Give
-        ``last_command_rad`` (24,) when the robot is already holding a command (the velocity
-        limits then apply from it); otherwise the measured angles stand for it.
+        starts at the plan's CoM; the retargeter takes ``calibration``, or recalibrates on the
+        next human frame if None. Give ``last_command_rad`` (24,) when the robot is already
+        holding a command (the velocity limits then apply from it); otherwise the measured
+        angles stand for it. The engagement ramp starts again from the pose held now.
         """
         q = self.nao.stand_q()
         q_meas = np.asarray(state.q_rad, dtype=float)
@@ -319,7 +325,7 @@ class Controller:
             self.stack, q[self.nao.pin_q_idx][self._to_tracked]
         )
         self._engage_ticks = 0
-        self.retargeter = Retargeter(config=self.config.retarget)
+        self.retargeter = Retargeter(calibration, config=self.config.retarget)
         previous = q[self.nao.pin_q_idx] if last_command_rad is None else last_command_rad
         self.safety.reset(previous, state.time_s)
         self._targets: Targets | None = None

@@ -24,7 +24,7 @@ import select
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -385,7 +385,8 @@ class MvnListener:
         port: UDP port (MVN's default 9763; 0 picks a free port, see :attr:`port`).
         character_id: the character to follow (default 0).
         sender: accept datagrams only from this host ("HOST") or address ("HOST:PORT" or a
-            (host, port) tuple); None accepts any sender.
+            (host, port) tuple), or from any of several (a list, set or tuple of those strings);
+            None accepts any sender.
         position_unit: unit of type 02/24 positions on the wire ("m" default, "cm" possible).
         receive_buffer_bytes: requested socket receive buffer (at least 64 KB is ensured).
         on_sample: called from the receiving thread with every new :class:`StreamSample`
@@ -403,7 +404,7 @@ class MvnListener:
         port: int = mxtp.DEFAULT_PORT,
         *,
         character_id: int = 0,
-        sender: str | tuple[str, int] | None = None,
+        sender: str | tuple[str, int] | Iterable[str] | None = None,
         position_unit: mxtp.PositionUnit = "m",
         receive_buffer_bytes: int = 1 << 20,
         on_sample: Callable[[StreamSample], None] | None = None,
@@ -439,15 +440,32 @@ class MvnListener:
         self._thread.start()
 
     @staticmethod
-    def _parse_sender(sender) -> tuple[str, int | None] | None:
+    def _parse_sender(sender) -> list[tuple[str, int | None]] | None:
+        """The accepted (ip, port or None) pairs; None accepts any sender."""
         if sender is None:
             return None
-        if isinstance(sender, tuple):
-            host, port = sender
+        if isinstance(sender, tuple) and len(sender) == 2 and isinstance(sender[1], int):
+            entries = [sender]
+        elif isinstance(sender, str):
+            entries = [sender]
         else:
-            host, port = split_host_port(sender, "sender", port_required=False)
-        ip, _ = resolve_ipv4(host, 1 if port is None else port, "sender")
-        return ip, port
+            entries = list(sender)
+            if not entries:
+                raise NaoImitationError("sender: an empty list of allowed senders")
+        accepted = []
+        for entry in entries:
+            if isinstance(entry, tuple):
+                host, port = entry
+            else:
+                host, port = split_host_port(entry, "sender", port_required=False)
+            ip, _ = resolve_ipv4(host, 1 if port is None else port, "sender")
+            accepted.append((ip, port))
+        return accepted
+
+    def _accepts(self, source: tuple[str, int]) -> bool:
+        return self._sender is None or any(
+            source[0] == ip and (port is None or source[1] == port) for ip, port in self._sender
+        )
 
     @property
     def port(self) -> int:
@@ -479,10 +497,7 @@ class MvnListener:
         sample = None
         with self._lock:
             assembler = self._assembler
-            if self._sender is not None and (
-                source[0] != self._sender[0]
-                or (self._sender[1] is not None and source[1] != self._sender[1])
-            ):
+            if not self._accepts(source):
                 assembler.stats.datagrams += 1
                 assembler.stats.bytes += len(data)
                 assembler.stats.rejected_sender += 1

@@ -19,7 +19,7 @@ import numpy as np
 from nao_imitation_env.files import write_text_atomically
 from nao_imitation_env.human.mvnx import MVNX_NAMESPACE
 from nao_imitation_env.human.segments import FOOT_CONTACT_NAMES, JOINTS, SEGMENT_NAMES
-from nao_imitation_env.human.take import Take
+from nao_imitation_env.human.take import CalibrationPose, Take, TakeMetadata
 
 #: Per-frame elements in the order MVN writes them: (element, Take attribute, in degrees).
 _FRAME_FIELDS = (
@@ -75,26 +75,22 @@ def _frame_arrays(take: Take, i: int) -> dict[str, np.ndarray]:
     return arrays
 
 
-def write_mvnx(take: Take, path: str | os.PathLike, decimals: int | Mapping[str, int] = 6) -> None:
-    """Write ``take`` to ``path`` as MVNX v4 (atomically: a partial file never replaces ``path``).
+def _places(decimals: int | Mapping[str, int], element: str) -> int:
+    if isinstance(decimals, Mapping):
+        return int(decimals.get(element, 6))
+    return int(decimals)
 
-    Args:
-        take: the take.
-        path: output file.
-        decimals: decimals per value, one number for all fields or a mapping from MVNX element
-            name (``orientation``, ``position``, ``jointAngle`` in degrees, ...) to decimals;
-            fields not in the mapping use 6.
-    """
-    path = Path(path)
 
-    def places(element: str) -> int:
-        if isinstance(decimals, Mapping):
-            return int(decimals.get(element, 6))
-        return int(decimals)
-
-    formats = {element: _formatter(places(element)) for element, _, _ in _FRAME_FIELDS}
+def _header_lines(
+    meta: TakeMetadata,
+    frame_rate: float,
+    points: Mapping[str, Mapping[str, np.ndarray]],
+    calibration: Mapping[str, CalibrationPose],
+    foot_contacts: bool,
+    formats,
+) -> list[str]:
+    """Everything before the first motion frame."""
     point_format = _formatter(6)
-    meta = take.metadata
     lines = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         f'<mvnx xmlns="{MVNX_NAMESPACE}" version="4">',
@@ -102,7 +98,7 @@ def write_mvnx(take: Take, path: str | os.PathLike, decimals: int | Mapping[str,
         f"\t<comment>{escape(meta.comment)}</comment>",
     ]
     subject = (
-        f"\t<subject label={quoteattr(meta.subject)} frameRate={quoteattr(f'{take.frame_rate:g}')}"
+        f"\t<subject label={quoteattr(meta.subject)} frameRate={quoteattr(f'{frame_rate:g}')}"
         f' segmentCount="{len(SEGMENT_NAMES)}" recDate={quoteattr(meta.recording_date)}'
         f" originalFilename={quoteattr(meta.original_filename)}"
     )
@@ -112,7 +108,7 @@ def write_mvnx(take: Take, path: str | os.PathLike, decimals: int | Mapping[str,
     for number, name in enumerate(SEGMENT_NAMES, start=1):
         lines.append(f'\t\t\t<segment label="{name}" id="{number}">')
         lines.append("\t\t\t\t<points>")
-        for label, offset in take.points.get(name, {}).items():
+        for label, offset in points.get(name, {}).items():
             lines.append(f"\t\t\t\t\t<point label={quoteattr(label)}>")
             lines.append(f"\t\t\t\t\t\t<pos_b>{point_format(offset)}</pos_b>")
             lines.append("\t\t\t\t\t</point>")
@@ -126,27 +122,119 @@ def write_mvnx(take: Take, path: str | os.PathLike, decimals: int | Mapping[str,
             "\t\t\t</joint>",
         ]
     lines.append("\t\t</joints>")
-    if take.foot_contacts is not None:
+    if foot_contacts:
         lines.append("\t\t<footContactDefinition>")
         for index, label in enumerate(FOOT_CONTACT_NAMES):
             lines.append(f'\t\t\t<contactDefinition label="{label}" index="{index}"/>')
         lines.append("\t\t</footContactDefinition>")
     lines.append(f'\t\t<frames segmentCount="{len(SEGMENT_NAMES)}" jointCount="{len(JOINTS)}">')
-    for kind, pose in take.calibration.items():
+    for kind, pose in calibration.items():
         lines += [
             f'\t\t\t<frame time="0" type={quoteattr(kind)}>',
             f"\t\t\t\t<orientation>{formats['orientation'](pose.orientations)}</orientation>",
             f"\t\t\t\t<position>{formats['position'](pose.positions)}</position>",
             "\t\t\t</frame>",
         ]
+    return lines
+
+
+def _frame_lines(time_s: float, index: int, arrays: Mapping[str, np.ndarray], formats) -> list:
+    """One motion frame: ``arrays`` maps MVNX element names to values (degrees converted)."""
+    lines = [f'\t\t\t<frame time="{_time_ms(time_s)}" index="{index}" type="normal">']
+    for element, row in arrays.items():
+        lines.append(f"\t\t\t\t<{element}>{formats[element](row)}</{element}>")
+    lines.append("\t\t\t</frame>")
+    return lines
+
+
+#: Everything after the last motion frame.
+_FOOTER = "\t\t</frames>\n\t</subject>\n</mvnx>\n"
+
+
+def _formats(decimals: int | Mapping[str, int]) -> dict:
+    return {element: _formatter(_places(decimals, element)) for element, _, _ in _FRAME_FIELDS}
+
+
+def write_mvnx(take: Take, path: str | os.PathLike, decimals: int | Mapping[str, int] = 6) -> None:
+    """Write ``take`` to ``path`` as MVNX v4 (atomically: a partial file never replaces ``path``).
+
+    Args:
+        take: the take.
+        path: output file.
+        decimals: decimals per value, one number for all fields or a mapping from MVNX element
+            name (``orientation``, ``position``, ``jointAngle`` in degrees, ...) to decimals;
+            fields not in the mapping use 6.
+    """
+    formats = _formats(decimals)
+    lines = _header_lines(
+        take.metadata,
+        take.frame_rate,
+        take.points,
+        take.calibration,
+        take.foot_contacts is not None,
+        formats,
+    )
     for i in range(take.num_frames):
-        lines.append(
-            f'\t\t\t<frame time="{_time_ms(float(take.times[i]))}"'
-            f' index="{int(take.frame_indices[i])}" type="normal">'
+        lines += _frame_lines(
+            float(take.times[i]), int(take.frame_indices[i]), _frame_arrays(take, i), formats
         )
-        for element, row in _frame_arrays(take, i).items():
-            text = formats[element](row)
-            lines.append(f"\t\t\t\t<{element}>{text}</{element}>")
-        lines.append("\t\t\t</frame>")
-    lines += ["\t\t</frames>", "\t</subject>", "</mvnx>", ""]
-    write_text_atomically(path, "\n".join(lines))
+    write_text_atomically(Path(path), "\n".join(lines) + "\n" + _FOOTER)
+
+
+class MvnxAppender:
+    """An MVNX v4 file written frame by frame that is complete after every :meth:`flush`.
+
+    The header goes out with the first flush; each flush writes the frames added since the last
+    one over the closing tags and writes the closing tags again after them, so a process that
+    dies between flushes leaves a readable take of every frame flushed. Frames must come in
+    strictly increasing time; their fields (position, orientation, joint angles and CoM if the
+    first frame has them) must be those of the first frame.
+
+    Args:
+        path: output file (created or truncated at the first flush).
+        frame_rate: the ``frameRate`` attribute, Hz.
+        metadata: what the header says (subject, comment...).
+    """
+
+    def __init__(
+        self, path: str | os.PathLike, frame_rate: float, metadata: TakeMetadata | None = None
+    ) -> None:
+        self.path = Path(path)
+        self.frame_rate = float(frame_rate)
+        self.metadata = metadata or TakeMetadata()
+        self.frames = 0
+        self._formats = _formats(6)
+        self._pending: list[str] = []
+        self._file = None
+        self._tail = 0
+
+    def add(self, time_s: float, arrays: Mapping[str, np.ndarray]) -> None:
+        """Format one frame: ``arrays`` maps ``position`` (23, 3), ``orientation`` (23, 4),
+        optionally ``jointAngle`` (22, 3, degrees) and ``centerOfMass`` (3,) to values."""
+        self._pending += _frame_lines(time_s, self.frames, arrays, self._formats)
+        self.frames += 1
+
+    def flush(self) -> None:
+        """Write the frames added so far; the file is a complete MVNX afterwards."""
+        if self._file is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "w", encoding="utf-8", newline="\n")  # noqa: SIM115
+            header = _header_lines(self.metadata, self.frame_rate, {}, {}, False, self._formats)
+            self._file.write("\n".join(header) + "\n")
+            self._tail = self._file.tell()
+        body = "\n".join(self._pending) + "\n" if self._pending else ""
+        self._pending = []
+        self._file.seek(self._tail)
+        self._file.write(body)
+        self._tail = self._file.tell()
+        self._file.write(_FOOTER)
+        self._file.truncate()
+        self._file.flush()
+
+    def close(self) -> None:
+        """Flush and close (idempotent)."""
+        if self._file is not None or self._pending:
+            self.flush()
+        if self._file is not None:
+            self._file.close()
+            self._file = None

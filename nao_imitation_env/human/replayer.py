@@ -16,6 +16,7 @@ that is late is sent at once (nothing is skipped).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import socket
 import threading
@@ -216,3 +217,18 @@ class MvnReplayer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def held_then_played(take, hold_s: float) -> list[HumanFrame]:
+    """The take's frames after ``hold_s`` seconds of its first frame held still (one frame per
+    frame period), with times from 0 and sample counters from 0: a person standing in the
+    start pose, then the take."""
+    dt = 1.0 / float(take.frame_rate)
+    n = int(round(hold_s / dt))
+    first = take.frame(0)
+    frames = [dataclasses.replace(first, time_s=k * dt, sample=k) for k in range(n)]
+    t0 = float(take.times[0])
+    for i in range(take.num_frames):
+        f = take.frame(i)
+        frames.append(dataclasses.replace(f, time_s=n * dt + f.time_s - t0, sample=n + i))
+    return frames

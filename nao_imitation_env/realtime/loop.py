@@ -1,0 +1,403 @@
+"""The real-time loop: the newest human pose and the robot's state in, a joint command out.
+
+Every tick of a :class:`~nao_imitation_env.realtime.scheduler.FixedRateScheduler` (period ``T``
+of the transport), top to bottom::
+
+    state = transport.read_state()             # encoders, IMU, FSRs
+    pose  = source.poll(now)                   # newest pose, never blocks; age = now - arrival
+    if the stream is fresh (age < stale_s) and calibrated:
+        (re)engage once: controller.reset(state, last command, calibration)
+        command = controller.step(pose.frame, state)
+    else:                                      # no human: hold, then back to stand
+        command = stand_return.step(now)
+    transport.send(command)                    # latency = now - pose.arrival_s
+    transport.wait_next_tick()                 # simulation: physics; robot: returns at once
+
+The stream watchdog: a pose older than ``stale_s`` (0.2 s) holds the last command, until the
+stream has been silent ``stand_after_s`` (2 s); then the joints move to ``stand`` at the safety
+layer's blend speed (:class:`~.standby.StandReturn`). When fresh poses come back the controller
+is reset from the measured state and the last command and engages onto them again with its
+engagement ramp, so the commands never jump (every command passes a rate limit from the one
+before it, whoever computed it). No pose for ``lost_after_s`` ends the session (``stream_lost``).
+
+Stopping (:meth:`RealtimeLoop.request_stop`, e.g. from SIGINT/SIGTERM; the end of a take; the
+``duration_s``): hold ``stop_hold_s``, return to ``stand`` within the rate limits, then close the
+transport. A second request stops at once. A robot that falls (the transport says so, or the
+IMU tilt exceeds ``fall_tilt_rad``) or disconnects gets no further command.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+
+from nao_imitation_env.control.controller import Controller
+from nao_imitation_env.control.geometry import tilt_rad
+from nao_imitation_env.errors import NaoImitationError
+from nao_imitation_env.realtime.live_source import LivePose, RealtimeSource
+from nao_imitation_env.realtime.metrics import MeasuredHands, SessionStats
+from nao_imitation_env.realtime.scheduler import FixedRateScheduler
+from nao_imitation_env.realtime.standby import StandReturn
+from nao_imitation_env.transport.base import Transport
+
+#: Why a session ended (``stop_reason``).
+STOP_REASONS = (
+    "end_of_take",
+    "duration",
+    "interrupted",
+    "robot_fell",
+    "robot_disconnected",
+    "robot_fault",
+    "stream_lost",
+)
+#: Stop reasons that are not a clean stop (non-zero exit status).
+FAULTS = ("robot_fell", "robot_disconnected", "robot_fault")
+
+
+class Mode(IntEnum):
+    """What drives the command: the stand return (no human) or the controller."""
+
+    STANDBY = 0
+    IMITATING = 1
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Settings of :class:`RealtimeLoop` (seconds, radians).
+
+    Attributes:
+        stale_s: a pose this old holds the robot.
+        stand_after_s: a stream silent this long sends the robot back to ``stand``.
+        lost_after_s: no pose for this long (from the start, or since the last) ends the session.
+        duration_s: end the session after this long (None: no limit).
+        stop_hold_s: hold before returning to ``stand`` on a stop.
+        fall_tilt_rad: measured torso tilt that counts as a fall (DESIGN.md: 50 deg).
+        status_period_s: seconds between status lines.
+        dry_run: the transport sends nothing; status lines say so.
+    """
+
+    stale_s: float = 0.2
+    stand_after_s: float = 2.0
+    lost_after_s: float = 10.0
+    duration_s: float | None = None
+    stop_hold_s: float = 0.2
+    fall_tilt_rad: float = math.radians(50.0)
+    status_period_s: float = 1.0
+    dry_run: bool = False
+
+
+def transport_fault(exc: BaseException) -> str | None:
+    """The stop reason of a transport error (NaoqiTransport's), or None for any other error."""
+    try:
+        from nao_imitation_env.transport import naoqi
+    except ImportError:
+        return None
+    for cls, reason in (
+        ("RobotFellError", "robot_fell"),
+        ("RobotDisconnectedError", "robot_disconnected"),
+        ("RobotFaultError", "robot_fault"),
+    ):
+        kind = getattr(naoqi, cls, None)
+        if kind is not None and isinstance(exc, kind):
+            return reason
+    return None
+
+
+@dataclass
+class TickRecord:
+    """What one tick did (for the recorder and the status line). Times are clock seconds."""
+
+    index: int
+    time_s: float
+    lateness_s: float
+    mode: Mode
+    state: Any
+    command: Any
+    pose: LivePose | None
+    stream_age_s: float
+    latency_s: float | None
+    support_phase: int
+    stages_s: dict[str, float]
+    tick_s: float
+
+
+class RealtimeLoop:
+    """The loop of the module docstring.
+
+    Args:
+        transport: the robot (MuJoCo paced to the wall clock, or a NAO over NAOqi).
+        controller: the controller (its rate must be the transport's).
+        source: where poses come from (:class:`~.live_source.LiveSource` or a take).
+        config: watchdog timings, duration, fall threshold.
+        recorder: optional :class:`~.recording.SessionRecorder`; gets every tick.
+        status: called with a status line about every ``status_period_s``.
+        on_tick: called after every tick with this loop (viewer, video).
+        clock: monotonic seconds.
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        controller: Controller,
+        source: RealtimeSource,
+        config: LoopConfig | None = None,
+        *,
+        recorder=None,
+        status: Callable[[str], None] | None = None,
+        on_tick: Callable[[RealtimeLoop], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.transport = transport
+        self.controller = controller
+        self.source = source
+        self.config = config or LoopConfig()
+        self.recorder = recorder
+        self.status = status
+        self.on_tick = on_tick
+        self.clock = clock
+        self.period_s = float(transport.control_period_s)
+        if abs(controller.dt_s - self.period_s) > 1e-9:
+            raise ValueError(
+                f"controller period {controller.dt_s} s != transport period {self.period_s} s"
+            )
+        nao = controller.nao
+        self.stand = StandReturn(self.period_s, nao.stand_joints_rad(), controller.config.safety)
+        self.hands = MeasuredHands(nao)
+        self.stats = SessionStats(self.period_s)
+        self.scheduler = FixedRateScheduler(self.period_s, clock)
+        self.mode = Mode.STANDBY
+        self.last: TickRecord | None = None
+        self._stop_reason: str | None = None
+        self._abort = False
+        self._last_cmd: np.ndarray | None = None
+        self._engage_ticks = max(1, round(controller.config.engage_s / self.period_s))
+        self._imitated_ticks = 0
+        self._hand_targets: tuple[np.ndarray, list, int] | None = None
+        self.stream_stale_ticks = 0
+        self.fall_time_s: float | None = None
+        self._seen_pose = False
+        self._last_fresh_s: float | None = None
+        self._next_status_s = 0.0
+        self._latency_pose: LivePose | None = None
+
+    # -- control from outside (signal handlers) ------------------------------------------------
+    def request_stop(self, reason: str = "interrupted") -> None:
+        """Begin the safe stop (the first request's reason is kept); a second one aborts."""
+        if self._stop_reason is None:
+            self._stop_reason = reason
+        else:
+            self._abort = True
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop_reason is not None
+
+    # -- the session ---------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        """Run until a stop; close the transport; return the session record."""
+        reason = None
+        error: str | None = None
+        self.start_s = self.clock()
+        try:
+            state = self.transport.read_state()
+            self._last_cmd = np.array(state.q_rad, dtype=float)
+            self.stand.start(self._last_cmd, self.start_s, hold_s=0.0)
+            due = self.scheduler.start()
+            while True:
+                reason = self._tick(due)
+                if reason is not None:
+                    break
+                due = self.scheduler.wait()
+        except NaoImitationError as exc:
+            reason = transport_fault(exc)
+            if reason is None:
+                raise
+            error = str(exc)
+            if reason == "robot_fell" and self.fall_time_s is None:
+                self.fall_time_s = self.clock() - self.start_s
+        finally:
+            closed = self._close_transport()
+        return self._result(reason, error, closed)
+
+    def _close_transport(self) -> str:
+        try:
+            said = self.transport.close()
+        except NaoImitationError as exc:
+            return f"close failed: {exc}"
+        return "" if said is None else str(said)
+
+    def _tick(self, due_s: float) -> str | None:
+        cfg, clock = self.config, self.clock
+        t0 = clock()
+        state = self.transport.read_state()
+        t1 = clock()
+        pose = self.source.poll(t1)
+        t2 = clock()
+        now = t2
+        age = math.inf if pose is None else now - pose.arrival_s
+        fresh = age < cfg.stale_s
+        if pose is not None:
+            self._seen_pose = True
+        if fresh:
+            self._last_fresh_s = now
+        elif self._seen_pose:
+            self.stream_stale_ticks += 1
+        if tilt_rad(state.torso_quat_wxyz) > cfg.fall_tilt_rad:
+            self.fall_time_s = now - self.start_s
+            return "robot_fell"
+        if self._abort:
+            return self._stop_reason
+
+        self._measure_hands(state)
+        if fresh and not self.stopping and self.mode == Mode.STANDBY:
+            calibration = self.source.calibration()
+            if calibration is not None:
+                self.controller.reset(state, self._last_cmd, calibration)
+                self.mode = Mode.IMITATING
+                self._imitated_ticks = 0
+        if self.mode == Mode.IMITATING and (self.stopping or not fresh):
+            hold = cfg.stop_hold_s if self.stopping else cfg.stand_after_s - cfg.stale_s
+            self.stand.start(self._last_cmd, now, hold)
+            self.mode = Mode.STANDBY
+        used = None
+        if self.mode == Mode.IMITATING:
+            command = self.controller.step(pose.frame, state)
+            used = pose
+            self._imitated_ticks += 1
+        else:
+            command = self.stand.step(now)
+        t3 = clock()
+        self.transport.send(command)
+        t4 = clock()
+        self.transport.wait_next_tick()
+        t5 = clock()
+        self._last_cmd = command.q_cmd_rad
+        self.stats.command(command.q_cmd_rad)
+        # Latency of a pose counts once, on the tick that first used it (reuse is staleness).
+        latency = None
+        if used is not None and used is not self._latency_pose:
+            latency = t3 - used.arrival_s
+            self._latency_pose = used
+        info = self.controller.last if self.mode == Mode.IMITATING else None
+        self._keep_hand_targets(info)
+        stages = {
+            "state": t1 - t0,
+            "source": t2 - t1,
+            "control": t3 - t2,
+            "send": t4 - t3,
+            "transport_tick": t5 - t4,
+        }
+        record = TickRecord(
+            index=self.scheduler.ticks - 1,
+            time_s=t0 - self.start_s,
+            lateness_s=t0 - due_s,
+            mode=self.mode,
+            state=state,
+            command=command,
+            pose=used,
+            stream_age_s=age,
+            latency_s=latency,
+            support_phase=-1 if info is None else int(info.support_phase),
+            stages_s=stages,
+            tick_s=t5 - t0,
+        )
+        if self.recorder is not None:
+            self.recorder.add_tick(record)
+            self.recorder.work(due_s + 0.5 * self.period_s)
+        record.tick_s = clock() - t0
+        self.stats.tick(record.tick_s, stages, latency)
+        self.last = record
+        if self.on_tick is not None:
+            self.on_tick(self)
+        self._report(record)
+        return self._check_stop(now)
+
+    def _check_stop(self, now: float) -> str | None:
+        cfg = self.config
+        if self.stopping:
+            if self.mode == Mode.STANDBY and self.stand.at_stand:
+                return self._stop_reason
+            return None
+        since = self._last_fresh_s if self._last_fresh_s is not None else self.start_s
+        if self.source.finished(now):
+            self.request_stop("end_of_take")
+        elif cfg.duration_s is not None and now - self.start_s >= cfg.duration_s:
+            self.request_stop("duration")
+        elif now - since >= cfg.lost_after_s:
+            self.request_stop("stream_lost")
+        return None
+
+    def _keep_hand_targets(self, info) -> None:
+        """The targets this command aimed at, scored against the next tick's measured hands."""
+        engaged = self._imitated_ticks > self._engage_ticks
+        if info is None or info.targets is None or info.tipping or not engaged:
+            self._hand_targets = None
+            return
+        soles = list(self.controller.contact.soles_world)
+        self._hand_targets = (info.hands_target_world_m.copy(), soles, info.support_phase)
+
+    def _measure_hands(self, state) -> None:
+        if self._hand_targets is None:
+            return
+        targets, soles, phase = self._hand_targets
+        self.stats.hand_error(self.hands.hands_world_m(state.q_rad, soles, phase), targets)
+
+    # -- output --------------------------------------------------------------------------------
+    def _report(self, record: TickRecord) -> None:
+        if self.status is None or record.time_s < self._next_status_s:
+            return
+        self._next_status_s = record.time_s + self.config.status_period_s
+        self.status(self.status_line(record))
+
+    def status_line(self, r: TickRecord) -> str:
+        age = "none" if math.isinf(r.stream_age_s) else f"{1e3 * r.stream_age_s:.0f} ms"
+        phase = {-1: "-", 0: "double", 1: "left", 2: "right"}[r.support_phase]
+        latency = "-" if r.latency_s is None else f"{1e3 * r.latency_s:.1f} ms"
+        mode = "imitating" if r.mode == Mode.IMITATING else "standby"
+        if self.stopping:
+            mode = f"stopping ({self._stop_reason})"
+        line = (
+            f"{r.time_s:7.1f} s  tick {r.index}  stream age {age}  support {phase}  "
+            f"tick {1e3 * r.tick_s:.1f} ms  latency {latency}  {mode}  "
+            f"misses {self.scheduler.deadline_misses}"
+        )
+        if self.config.dry_run:
+            line += "  DRY RUN: no command sent"
+        warnings = getattr(self.transport, "warnings", None)
+        if warnings:
+            line += "  warning: " + "; ".join(warnings)
+        return line
+
+    def _result(self, reason: str | None, error: str | None, closed: str) -> dict[str, Any]:
+        s = self.stats.result()
+        return {
+            "ticks": self.scheduler.ticks,
+            "deadline_misses": self.scheduler.deadline_misses,
+            "tick_ms_median": s["tick_ms_median"],
+            "tick_ms_p99": s["tick_ms_p99"],
+            "latency_ms_median": s["latency_ms_median"],
+            "latency_ms_p99": s["latency_ms_p99"],
+            "stream_stale_ticks": self.stream_stale_ticks,
+            "datagrams_rejected": self.source.datagrams_rejected,
+            "fell": reason == "robot_fell",
+            "fall_time_s": self.fall_time_s,
+            "stop_reason": reason,
+            "hand_error_mm": s["hand_error_mm"],
+            "limit_violations": s["limit_violations"],
+            "tick_ms_max": s["tick_ms_max"],
+            "latency_ms_max": s["latency_ms_max"],
+            "stage_ms_median": s["stages"],
+            "skipped_periods": self.scheduler.skipped_periods,
+            "commands": s["commands"],
+            "control_rate_hz": 1.0 / self.period_s,
+            "duration_s": self.clock() - self.start_s,
+            "dry_run": self.config.dry_run,
+            "error": error,
+            "transport_close": closed,
+        }
