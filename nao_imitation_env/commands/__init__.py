@@ -11,6 +11,7 @@ COMMANDS: dict[str, str] = {
     "evaluate": "evaluate",
     "stream": "stream",
     "listen": "listen",
+    "deploy": "deploy",
     "standin": "standin",
     "info": "info",
     "synth": "synth",

@@ -45,6 +45,11 @@ from nao_imitation_env.realtime.metrics import MeasuredHands, SessionStats
 from nao_imitation_env.realtime.scheduler import FixedRateScheduler
 from nao_imitation_env.realtime.standby import StandReturn
 from nao_imitation_env.transport.base import Transport
+from nao_imitation_env.transport.naoqi import (
+    RobotDisconnectedError,
+    RobotFaultError,
+    RobotFellError,
+)
 
 #: Why a session ended (``stop_reason``).
 STOP_REASONS = (
@@ -93,18 +98,13 @@ class LoopConfig:
 
 
 def transport_fault(exc: BaseException) -> str | None:
-    """The stop reason of a transport error (NaoqiTransport's), or None for any other error."""
-    try:
-        from nao_imitation_env.transport import naoqi
-    except ImportError:
-        return None
-    for cls, reason in (
-        ("RobotFellError", "robot_fell"),
-        ("RobotDisconnectedError", "robot_disconnected"),
-        ("RobotFaultError", "robot_fault"),
+    """The stop reason of a transport error, or None for any other error."""
+    for kind, reason in (
+        (RobotFellError, "robot_fell"),
+        (RobotDisconnectedError, "robot_disconnected"),
+        (RobotFaultError, "robot_fault"),
     ):
-        kind = getattr(naoqi, cls, None)
-        if kind is not None and isinstance(exc, kind):
+        if isinstance(exc, kind):
             return reason
     return None
 
@@ -174,6 +174,7 @@ class RealtimeLoop:
         self.mode = Mode.STANDBY
         self.last: TickRecord | None = None
         self._stop_reason: str | None = None
+        self._stop_started = False
         self._abort = False
         self._last_cmd: np.ndarray | None = None
         self._engage_ticks = max(1, round(controller.config.engage_s / self.period_s))
@@ -185,6 +186,9 @@ class RealtimeLoop:
         self._last_fresh_s: float | None = None
         self._next_status_s = 0.0
         self._latency_pose: LivePose | None = None
+        #: Every distinct warning the transport gave; those not yet on a status line.
+        self.warnings: list[str] = []
+        self._new_warnings: list[str] = []
 
     # -- control from outside (signal handlers) ------------------------------------------------
     def request_stop(self, reason: str = "interrupted") -> None:
@@ -222,6 +226,7 @@ class RealtimeLoop:
             if reason == "robot_fell" and self.fall_time_s is None:
                 self.fall_time_s = self.clock() - self.start_s
         finally:
+            self.stopped_at_s = self.clock()
             closed = self._close_transport()
         return self._result(reason, error, closed)
 
@@ -237,6 +242,10 @@ class RealtimeLoop:
         t0 = clock()
         state = self.transport.read_state()
         t1 = clock()
+        for warning in getattr(self.transport, "warnings", None) or ():
+            self._new_warnings.append(warning)
+            if warning not in self.warnings:
+                self.warnings.append(warning)
         pose = self.source.poll(t1)
         t2 = clock()
         now = t2
@@ -255,15 +264,18 @@ class RealtimeLoop:
             return self._stop_reason
 
         self._measure_hands(state)
-        if fresh and not self.stopping and self.mode == Mode.STANDBY:
+        if self.stopping and not self._stop_started:  # the safe stop: hold, then stand
+            self._stop_started = True
+            self.stand.start(self._last_cmd, now, cfg.stop_hold_s)
+            self.mode = Mode.STANDBY
+        elif fresh and not self.stopping and self.mode == Mode.STANDBY:
             calibration = self.source.calibration()
-            if calibration is not None:
+            if calibration is not None:  # (re)engage from what the robot holds now
                 self.controller.reset(state, self._last_cmd, calibration)
                 self.mode = Mode.IMITATING
                 self._imitated_ticks = 0
-        if self.mode == Mode.IMITATING and (self.stopping or not fresh):
-            hold = cfg.stop_hold_s if self.stopping else cfg.stand_after_s - cfg.stale_s
-            self.stand.start(self._last_cmd, now, hold)
+        elif self.mode == Mode.IMITATING and not fresh:  # stale: hold, stand at stand_after_s
+            self.stand.start(self._last_cmd, now, cfg.stand_after_s - cfg.stale_s)
             self.mode = Mode.STANDBY
         used = None
         if self.mode == Mode.IMITATING:
@@ -369,9 +381,9 @@ class RealtimeLoop:
         )
         if self.config.dry_run:
             line += "  DRY RUN: no command sent"
-        warnings = getattr(self.transport, "warnings", None)
-        if warnings:
-            line += "  warning: " + "; ".join(warnings)
+        if self._new_warnings:
+            line += "  warning: " + "; ".join(dict.fromkeys(self._new_warnings))
+            self._new_warnings = []
         return line
 
     def _result(self, reason: str | None, error: str | None, closed: str) -> dict[str, Any]:
@@ -396,8 +408,10 @@ class RealtimeLoop:
             "skipped_periods": self.scheduler.skipped_periods,
             "commands": s["commands"],
             "control_rate_hz": 1.0 / self.period_s,
-            "duration_s": self.clock() - self.start_s,
+            "duration_s": self.stopped_at_s - self.start_s,
+            "stopped_at_monotonic_s": self.stopped_at_s,
             "dry_run": self.config.dry_run,
             "error": error,
+            "warnings": self.warnings,
             "transport_close": closed,
         }

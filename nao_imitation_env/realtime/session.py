@@ -151,6 +151,7 @@ def build_and_run(
     try:
         transport = make_transport(nao)
         if hasattr(transport, "connect"):
+            print_status(f"connecting to {getattr(transport, 'url', 'the robot')}")
             transport.connect()
         controller = Controller(nao, ControllerConfig(control_rate_hz=rate_hz))
         config = LoopConfig(duration_s=seconds, dry_run=dry_run, lost_after_s=stream_timeout_s)
