@@ -314,3 +314,29 @@ def test_run_listen_drives_the_simulated_nao_from_a_replayer(take_path):
     assert not result["fell"] and result["limit_violations"] == 0
     assert result["hand_error_mm"] is not None and result["hand_error_mm"] < 30.0
     assert result["latency_ms_median"] is not None
+
+
+def test_a_session_killed_outright_keeps_its_record_up_to_the_last_flush(take_path, tmp_path):
+    record = tmp_path / "killed"
+    run = Command("run", "--listen", "0", "--record", str(record))
+    stream = None
+    try:
+        port = run.wait_for_line("listening for the MVN stream on UDP").rsplit(":", 1)[1]
+        stream = Command("stream", str(take_path), "--to", f"127.0.0.1:{port}", "--hold", "2.5")
+        run.wait_for_line("support double", timeout_s=30)  # imitating
+        time.sleep(1.5)
+        os.kill(run.proc.pid, signal.SIGKILL)  # no finally, no flush at the stop
+        run.finish()
+    finally:
+        run.kill()
+        if stream is not None:
+            stream.kill()
+    session = json.loads((record / "session.json").read_text())
+    assert session["status"] == "running"  # it never finished
+    log = read_robot_log(record)  # from the chunks: robot.npz was never joined
+    assert not (record / "robot.npz").exists()
+    ticks = len(log["time_s"])
+    assert ticks >= 100 and np.all(np.diff(log["time_s"]) > 0)
+    assert np.any(log["mode"] == 1)
+    human = read_mvnx(record / "human.mvnx")  # complete up to its last flush
+    assert human.num_frames >= 100

@@ -138,6 +138,9 @@ class RealtimeLoop:
         recorder: optional :class:`~.recording.SessionRecorder`; gets every tick.
         status: called with a status line about every ``status_period_s``.
         on_tick: called after every tick with this loop (viewer, video).
+        residual: optional residual policy, ``residual(state, info) -> (2,) m or None`` with
+            ``info`` the controller's last :class:`~nao_imitation_env.control.StepInfo` (None
+            right after a (re)engagement); its output goes to ``Controller.step``.
         clock: monotonic seconds.
     """
 
@@ -151,8 +154,10 @@ class RealtimeLoop:
         recorder=None,
         status: Callable[[str], None] | None = None,
         on_tick: Callable[[RealtimeLoop], None] | None = None,
+        residual: Callable[[Any, Any], np.ndarray | None] | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        self.residual = residual
         self.transport = transport
         self.controller = controller
         self.source = source
@@ -279,7 +284,11 @@ class RealtimeLoop:
             self.mode = Mode.STANDBY
         used = None
         if self.mode == Mode.IMITATING:
-            command = self.controller.step(pose.frame, state)
+            residual = None
+            if self.residual is not None:
+                info = self.controller.last if self._imitated_ticks else None
+                residual = self.residual(state, info)
+            command = self.controller.step(pose.frame, state, residual_com_m=residual)
             used = pose
             self._imitated_ticks += 1
         else:
@@ -292,9 +301,10 @@ class RealtimeLoop:
         self._last_cmd = command.q_cmd_rad
         self.stats.command(command.q_cmd_rad)
         # Latency of a pose counts once, on the tick that first used it (reuse is staleness).
-        latency = None
+        latency = processing = None
         if used is not None and used is not self._latency_pose:
             latency = t3 - used.arrival_s
+            processing = t3 - max(t0, used.arrival_s)
             self._latency_pose = used
         info = self.controller.last if self.mode == Mode.IMITATING else None
         self._keep_hand_targets(info)
@@ -323,7 +333,7 @@ class RealtimeLoop:
             self.recorder.add_tick(record)
             self.recorder.work(due_s + 0.5 * self.period_s)
         record.tick_s = clock() - t0
-        self.stats.tick(record.tick_s, stages, latency)
+        self.stats.tick(record.tick_s, stages, latency, processing)
         self.last = record
         if self.on_tick is not None:
             self.on_tick(self)
@@ -404,6 +414,8 @@ class RealtimeLoop:
             "limit_violations": s["limit_violations"],
             "tick_ms_max": s["tick_ms_max"],
             "latency_ms_max": s["latency_ms_max"],
+            "processing_ms_median": s["processing_ms_median"],
+            "processing_ms_p99": s["processing_ms_p99"],
             "stage_ms_median": s["stages"],
             "skipped_periods": self.scheduler.skipped_periods,
             "commands": s["commands"],

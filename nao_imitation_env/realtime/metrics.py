@@ -3,6 +3,9 @@
 * ``tick_ms_*``: compute per tick (state read to the end of the tick's work); ``latency_ms_*``:
   the clock time at which the command was handed to the transport minus the arrival time of
   the datagram whose pose the controller used (on the tick that first used that pose).
+  ``processing_ms_*``: the part of it after the tick started or the pose arrived, whichever
+  was later (the rest is the pose waiting for the next tick: the stream and the ticks are not
+  synchronised).
 * ``hand_error_mm``: mean over imitating ticks (after the engagement ramp) and hands of
   ``||p_hand - p_target||`` in the controller's world. ``p_hand`` is forward kinematics of the
   *measured* joint angles, placed so that the stance sole (the left one in double support) is
@@ -60,6 +63,7 @@ class SessionStats:
         self.control_period_s = control_period_s
         self.tick_s: list[float] = []
         self.latency_s: list[float] = []
+        self.processing_s: list[float] = []
         self.stage_s: dict[str, list[float]] = {}
         self.limit_violations = 0
         self.commands = 0
@@ -74,8 +78,16 @@ class SessionStats:
         self._prev_cmd = np.array(q_cmd_rad, dtype=float, copy=True)
         self.commands += 1
 
-    def tick(self, tick_s: float, stages_s: dict[str, float], latency_s: float | None) -> None:
+    def tick(
+        self,
+        tick_s: float,
+        stages_s: dict[str, float],
+        latency_s: float | None,
+        processing_s: float | None = None,
+    ) -> None:
         self.tick_s.append(tick_s)
+        if processing_s is not None:
+            self.processing_s.append(processing_s)
         for name, value in stages_s.items():
             self.stage_s.setdefault(name, []).append(value)
         if latency_s is not None:
@@ -90,6 +102,7 @@ class SessionStats:
     def result(self) -> dict:
         tick = _stats_ms(self.tick_s)
         latency = _stats_ms(self.latency_s)
+        processing = _stats_ms(self.processing_s)
         stages = {f"{name}_ms_median": _stats_ms(v)[0] for name, v in self.stage_s.items()}
         return {
             "tick_ms_median": tick[0],
@@ -98,6 +111,8 @@ class SessionStats:
             "latency_ms_median": latency[0],
             "latency_ms_p99": latency[1],
             "latency_ms_max": latency[2],
+            "processing_ms_median": processing[0],
+            "processing_ms_p99": processing[1],
             "hand_error_mm": (None if self._hand_n == 0 else 1e3 * self._hand_sum_m / self._hand_n),
             "limit_violations": self.limit_violations,
             "commands": self.commands,
