@@ -185,8 +185,9 @@ def test_deploy_imitates_a_take_like_run_ignores_garbage_and_keeps_a_replayable_
         human.positions[-1], frames[human.num_frames - 1].positions_world_m, atol=1e-5
     )
     human_take = str(record / "human.mvnx")
-    replay = subprocess.run(
-        [sys.executable, "-m", "nao_imitation_env.cli", "run", human_take, "--json"],
+    replay = subprocess.run(  # at 3x: it replays, no need to watch it all
+        [sys.executable, "-m", "nao_imitation_env.cli", "run", human_take, "--speed", "3"]
+        + ["--json"],
         capture_output=True, text=True, check=False, cwd=PROJECT_ROOT,
     )  # fmt: skip
     replayed = json.loads(replay.stdout)
@@ -297,12 +298,12 @@ def test_dry_run_says_so_on_every_status_line_and_sends_nothing(standin, take_pa
 
 
 def test_run_listen_drives_the_simulated_nao_from_a_replayer(take_path):
-    run = Command("run", "--listen", "0", "--seconds", "6", "--json")
+    run = Command("run", "--listen", "0", "--seconds", "4", "--json")
     stream = None
     try:
         line = run.wait_for_line("listening for the MVN stream on UDP")
         port = line.rsplit(":", 1)[1]
-        stream = Command("stream", str(take_path), "--to", f"127.0.0.1:{port}", "--hold", "2.5")
+        stream = Command("stream", str(take_path), "--to", f"127.0.0.1:{port}", "--hold", "1.5")
         code, out = run.finish()
     finally:
         run.kill()

@@ -16,6 +16,7 @@ from typing import Any
 
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.human.addresses import resolve_ipv4
+from nao_imitation_env.human.source import MAX_SPEED, MIN_SPEED
 from nao_imitation_env.realtime.live_source import LiveSource, TakeReplay
 from nao_imitation_env.realtime.loop import FAULTS, LoopConfig, RealtimeLoop
 from nao_imitation_env.realtime.recording import SessionRecorder
@@ -135,20 +136,21 @@ def build_and_run(
     if record_dir is not None:
         recorder = SessionRecorder(record_dir, rate_hz)
     on_pose = None if recorder is None else recorder.add_pose
-    if take_path is not None:
-        from nao_imitation_env.human.mvnx import read_mvnx
-
-        take = read_mvnx(take_path)
-        try:
-            source = TakeReplay(take, speed, period_s=1.0 / rate_hz, on_pose=on_pose)
-        except ValueError as exc:
-            raise NaoImitationError(f"--speed {speed}: {exc}") from None
-    else:
-        host, port = parse_listen_address(listen, "--listen" if take_path is None else "--source")
-        source = LiveSource(host, port, senders=allow_senders, on_pose=on_pose)
-        print_status(f"listening for the MVN stream on UDP {host}:{source.address[1]}")
-    transport = None
+    source = transport = record = None
     try:
+        if take_path is not None:
+            from nao_imitation_env.human.mvnx import read_mvnx
+
+            if not MIN_SPEED <= speed <= MAX_SPEED:
+                raise NaoImitationError(f"--speed {speed}: must be in {MIN_SPEED}..{MAX_SPEED}")
+            source = TakeReplay(
+                read_mvnx(take_path), speed, period_s=1.0 / rate_hz, on_pose=on_pose
+            )
+        else:
+            what = "--source" if listen.startswith("udp://") else "--listen"
+            host, port = parse_listen_address(listen, what)
+            source = LiveSource(host, port, senders=allow_senders, on_pose=on_pose)
+            print_status(f"listening for the MVN stream on UDP {host}:{source.address[1]}")
         transport = make_transport(nao)
         if hasattr(transport, "connect"):
             print_status(f"connecting to {getattr(transport, 'url', 'the robot')}")
@@ -167,11 +169,12 @@ def build_and_run(
         transport = None  # the loop closes it
         record = run_session(loop)
     finally:
-        source.close()
+        if source is not None:
+            source.close()
         if transport is not None:
             transport.close()
         if recorder is not None:
-            recorder.close(locals().get("record"))
+            recorder.close(record)
     print(json.dumps(record) if as_json else format_session(record), flush=True)
     message = stop_message(record)
     if message is not None:
