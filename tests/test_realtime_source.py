@@ -128,3 +128,29 @@ def test_a_take_replay_holds_the_first_frame_then_plays_and_ends(take):
     )
     assert replay.finished(t + 1.0 + take.duration_s / 2.0)
     assert replay.calibration() is not None
+
+
+def test_a_window_that_shows_no_standing_person_is_reported_and_the_next_one_is_tried(take):
+    import dataclasses
+
+    source = LiveSource("127.0.0.1", 0, calibration_s=0.2)
+    sender = MvnReplayer("127.0.0.1", source.address[1])
+    first = take.frame(0)
+    heap = dataclasses.replace(first, positions_world_m=np.zeros_like(first.positions_world_m))
+    try:
+        for k, frame in enumerate([heap, heap]):
+            sender.send_frame(frame, k)
+        time.sleep(0.25)
+        sender.send_frame(heap, 2)  # closes the first window: nobody stands there
+        assert wait_for(lambda: source.calibration_problem is not None or source.calibration())
+        assert source.calibration() is None
+        assert "hip joints" in source.calibration_problem
+        for k in range(3, 6):
+            sender.send_frame(first, k)
+        time.sleep(0.25)
+        sender.send_frame(first, 6)
+        assert wait_for(lambda: source.calibration() is not None)
+        assert source.calibration_problem is None
+    finally:
+        sender.close()
+        source.close()

@@ -30,7 +30,7 @@ from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.listener import ListenerStats, MvnListener, StreamSample
 from nao_imitation_env.human.source import MAX_SPEED, MIN_SPEED
 from nao_imitation_env.human.take import Take
-from nao_imitation_env.retarget.calibration import HumanCalibration
+from nao_imitation_env.retarget.calibration import CalibrationError, HumanCalibration
 
 #: Seconds of N-pose at the start of a stream that the calibration averages.
 CALIBRATION_S = 1.0
@@ -63,6 +63,9 @@ class RealtimeSource(Protocol):
     def finished(self, now_s: float) -> bool:
         """True once the source has nothing more to play (a take's end; never for a stream)."""
         ...
+
+    #: Why the last N-pose window did not calibrate (None: no problem).
+    calibration_problem: str | None
 
     @property
     def datagrams_rejected(self) -> int: ...
@@ -100,6 +103,8 @@ class LiveSource:
         self._window_start_s: float | None = None
         self._window_done = False
         self._calibration: HumanCalibration | None = None
+        #: Why the last N-pose window did not calibrate (None: no problem).
+        self.calibration_problem: str | None = None
         sender = None if senders is None else list(senders)
         self.listener = MvnListener(
             bind,
@@ -149,15 +154,22 @@ class LiveSource:
             return self._newest
 
     def calibration(self) -> HumanCalibration | None:
-        """Computed once, on the first call after the N-pose window has passed; raises
-        :class:`~nao_imitation_env.retarget.CalibrationError` if those frames do not show a
-        standing person."""
+        """Computed once, on the first call after the N-pose window has passed. If those frames
+        do not show a standing person, :attr:`calibration_problem` says why and the next
+        ``calibration_s`` of the stream are tried instead."""
         if self._calibration is None:
             with self._lock:
                 done, frames = self._window_done, list(self._window)
             if not done:
                 return None
-            self._calibration = HumanCalibration.from_frames(frames)
+            try:
+                self._calibration = HumanCalibration.from_frames(frames)
+            except CalibrationError as exc:
+                self.calibration_problem = str(exc)
+                with self._lock:
+                    self._window, self._window_start_s, self._window_done = [], None, False
+                return None
+            self.calibration_problem = None
         return self._calibration
 
     def finished(self, now_s: float) -> bool:
@@ -184,6 +196,8 @@ class TakeReplay:
         period_s: how often a held frame is new (the control period).
         on_pose: called with every pose given out (a recorder).
     """
+
+    calibration_problem = None
 
     def __init__(
         self,

@@ -391,6 +391,9 @@ class RealtimeLoop:
         )
         if self.config.dry_run:
             line += "  DRY RUN: no command sent"
+        problem = self.source.calibration_problem
+        if problem and r.mode == Mode.STANDBY:
+            line += f"  calibration: {problem}; stand still in the N-pose"
         if self._new_warnings:
             line += "  warning: " + "; ".join(dict.fromkeys(self._new_warnings))
             self._new_warnings = []
