@@ -199,6 +199,53 @@ class _LiveView:
         self.frame = None if pose is None else pose.frame
 
 
+class _LiveVideo:
+    """``--video`` of a live run, rendered after it: rendering offscreen takes longer than a
+    tick on a machine without a GPU, so the loop only keeps each video frame's ``qpos``, human
+    frame and robot position (25 per second) and :meth:`write` renders them at the end."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.kept: list = []
+        self.ticks = 0
+        self.every = 1
+        self.sim = None
+        self.frames = 0
+
+    def __call__(self, loop) -> None:
+        if self.sim is None:
+            self.sim = loop.transport
+            self.every = max(1, round(1.0 / (25.0 * self.sim.control_period_s)))
+        if self.ticks % self.every == 0:
+            pose = loop.last.pose if loop.last is not None else None
+            self.kept.append(
+                (
+                    self.sim.data.qpos.copy(),
+                    None if pose is None else pose.frame,
+                    self.sim.ground_truth().com_world_m[:2].copy(),
+                )
+            )
+        self.ticks += 1
+
+    def write(self) -> None:
+        if self.sim is None:
+            return
+        import mujoco
+
+        from nao_imitation_env.evaluation.video import VideoRecorder
+
+        data = mujoco.MjData(self.sim.model)
+        video = VideoRecorder(self.sim.model, self.path, self.every * self.sim.control_period_s)
+        try:
+            for qpos, frame, robot_xy in self.kept:
+                data.qpos[:] = qpos
+                mujoco.mj_forward(self.sim.model, data)
+                video.add(data, frame, robot_xy)
+        finally:
+            video.close()
+        self.frames = video.frames
+
+
 def _main_live(args: argparse.Namespace) -> int:
     """``run --listen``: the real-time loop on the simulated NAO, paced to the wall clock."""
     from nao_imitation_env.errors import NaoImitationError
@@ -210,11 +257,14 @@ def _main_live(args: argparse.Namespace) -> int:
         raise NaoImitationError("--policy is not available with --listen yet")
     from nao_imitation_env.transport.mujoco_sim import MujocoTransport
 
-    hooks = _Hooks(video_path=args.video, viewer=args.viewer, pacer_cls=_NoPacer)
+    viewer = _Hooks(video_path=None, viewer=args.viewer, pacer_cls=_NoPacer)
+    video = _LiveVideo(args.video) if args.video else None
 
     def on_tick(loop) -> None:
-        if args.video or args.viewer:
-            hooks(_LiveView(loop))
+        if video is not None:
+            video(loop)
+        if args.viewer:
+            viewer(_LiveView(loop))
 
     try:
         record = build_and_run(
@@ -228,7 +278,8 @@ def _main_live(args: argparse.Namespace) -> int:
             on_tick=on_tick,
         )
     finally:
-        hooks.close()
-    if args.video and not args.json:
-        print(f"video: {args.video} ({hooks.video_frames} frames)", file=sys.stderr)
+        viewer.close()
+    if video is not None:
+        video.write()
+        print(f"video: {args.video} ({video.frames} frames)", file=sys.stderr)
     return exit_status(record)
