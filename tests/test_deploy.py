@@ -281,19 +281,23 @@ def test_nothing_listening_is_a_clear_error_within_five_seconds():
     assert url in error and "Traceback" not in deploy.stderr()
 
 
-def test_dry_run_says_so_on_every_status_line_and_sends_nothing(standin, take_path):
+def test_dry_run_says_so_on_every_status_line_sends_nothing_and_sigterm_stops_it(
+    standin, take_path
+):
     deploy = Command(
-        "deploy", "--robot", standin.url, "--source", str(take_path), "--dry-run",
-        "--seconds", "2.5", "--json",
+        "deploy", "--robot", standin.url, "--source", str(take_path), "--dry-run", "--json"
     )  # fmt: skip
     try:
+        deploy.wait_for_line(" 2.0 s  tick", timeout_s=60)
+        deploy.proc.send_signal(signal.SIGTERM)
         code, out = deploy.finish()
     finally:
         deploy.kill()
     assert code == 0, deploy.stderr()
     result = json.loads(out)
+    assert result["stop_reason"] == "interrupted"
     status = [line for _, line in deploy.lines if " tick " in line]
-    assert len(status) >= 2 and all("DRY RUN: no command sent" in line for line in status)
+    assert len(status) >= 3 and all("DRY RUN: no command sent" in line for line in status)
     assert result["dry_run"] and "nothing was sent" in result["transport_close"]
 
 
