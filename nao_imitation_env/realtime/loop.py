@@ -269,30 +269,7 @@ class RealtimeLoop:
             return self._stop_reason
 
         self._measure_hands(state)
-        if self.stopping and not self._stop_started:  # the safe stop: hold, then stand
-            self._stop_started = True
-            self.stand.start(self._last_cmd, now, cfg.stop_hold_s)
-            self.mode = Mode.STANDBY
-        elif fresh and not self.stopping and self.mode == Mode.STANDBY:
-            calibration = self.source.calibration()
-            if calibration is not None:  # (re)engage from what the robot holds now
-                self.controller.reset(state, self._last_cmd, calibration)
-                self.mode = Mode.IMITATING
-                self._imitated_ticks = 0
-        elif self.mode == Mode.IMITATING and not fresh:  # stale: hold, stand at stand_after_s
-            self.stand.start(self._last_cmd, now, cfg.stand_after_s - cfg.stale_s)
-            self.mode = Mode.STANDBY
-        used = None
-        if self.mode == Mode.IMITATING:
-            residual = None
-            if self.residual is not None:
-                info = self.controller.last if self._imitated_ticks else None
-                residual = self.residual(state, info)
-            command = self.controller.step(pose.frame, state, residual_com_m=residual)
-            used = pose
-            self._imitated_ticks += 1
-        else:
-            command = self.stand.step(now)
+        command, used = self._command(state, pose, fresh, now)
         t3 = clock()
         self.transport.send(command)
         t4 = clock()
@@ -339,6 +316,31 @@ class RealtimeLoop:
             self.on_tick(self)
         self._report(record)
         return self._check_stop(now)
+
+    def _command(self, state, pose: LivePose | None, fresh: bool, now: float):
+        """The tick's command and the pose it imitates (None in standby): the mode switches
+        of the module docstring, then the controller or the stand return."""
+        cfg = self.config
+        if self.stopping and not self._stop_started:  # the safe stop: hold, then stand
+            self._stop_started = True
+            self.stand.start(self._last_cmd, now, cfg.stop_hold_s)
+            self.mode = Mode.STANDBY
+        elif fresh and not self.stopping and self.mode == Mode.STANDBY:
+            calibration = self.source.calibration()
+            if calibration is not None:  # (re)engage from what the robot holds now
+                self.controller.reset(state, self._last_cmd, calibration)
+                self.mode = Mode.IMITATING
+                self._imitated_ticks = 0
+        elif self.mode == Mode.IMITATING and not fresh:  # stale: hold, stand at stand_after_s
+            self.stand.start(self._last_cmd, now, cfg.stand_after_s - cfg.stale_s)
+            self.mode = Mode.STANDBY
+        if self.mode == Mode.STANDBY:
+            return self.stand.step(now), None
+        residual = None
+        if self.residual is not None:
+            residual = self.residual(state, self.controller.last)
+        self._imitated_ticks += 1
+        return self.controller.step(pose.frame, state, residual_com_m=residual), pose
 
     def _check_stop(self, now: float) -> str | None:
         cfg = self.config
