@@ -12,6 +12,8 @@ import qi  # noqa: F401  libqi before pinocchio (see below)
 # never completes (the process hangs) and a robot killed mid-run segfaults the client
 # (tests/test_transport_naoqi.py after any test that imported pinocchio).
 
+import nao_imitation_env  # noqa: F401  (before any test module imports pinocchio: libqi first)
+
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -11,7 +11,9 @@ Usage::
 
 or the pytest fixture ``standin`` (one process per test module) of ``tests/conftest.py``.
 The process prints ``standin: serving NAO on tcp://127.0.0.1:PORT``; :meth:`start` waits for
-that line (at most ``startup_timeout_s``) and :meth:`stop` sends SIGTERM, then SIGKILL.
+that line (at most ``startup_timeout_s``) and :meth:`stop` sends SIGTERM, then SIGKILL. On
+Linux the child also gets SIGTERM when the thread that started it ends (``PR_SET_PDEATHSIG``):
+start it from a thread that outlives it (the main thread).
 """
 
 from __future__ import annotations
@@ -29,6 +31,14 @@ PROJECT_ROOT = Path(__file__).resolve().parents[2]
 _PREFIX = "standin: serving NAO on "
 
 
+def _term_with_parent() -> None:
+    """In the child: SIGTERM when the parent dies, so a crashed test leaves no robot running."""
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+
+
 class StandinProcess:
     """``python -m nao_imitation_env.cli standin --port 0`` in a child process."""
 
@@ -37,6 +47,7 @@ class StandinProcess:
         self.startup_timeout_s = startup_timeout_s
         self.proc: subprocess.Popen | None = None
         self.url: str = ""
+        self.stdout = self.stderr = ""
 
     def start(self) -> StandinProcess:
         env = dict(os.environ, QI_LOG_LEVEL="silent", PYTHONUNBUFFERED="1")
@@ -46,7 +57,12 @@ class StandinProcess:
         cmd = [sys.executable, "-m", "nao_imitation_env.cli", "standin"]
         cmd += ["--bind", self.bind, "--port", "0"]
         self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=env,
+            text=True,
+            preexec_fn=_term_with_parent if sys.platform.startswith("linux") else None,
         )
         deadline = time.monotonic() + self.startup_timeout_s
         with selectors.DefaultSelector() as sel:
@@ -70,19 +86,19 @@ class StandinProcess:
             self.proc.wait(timeout=10)
 
     def stop(self) -> int | None:
-        """SIGTERM (a clean stop), SIGKILL after 10 s; returns the exit status."""
+        """SIGTERM (a clean stop), SIGKILL after 10 s; returns the exit status.
+
+        What the process wrote afterwards is in :attr:`stdout` and :attr:`stderr`."""
         if self.proc is None:
             return None
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
-        for stream in (self.proc.stdout, self.proc.stderr):
-            if stream is not None:
-                stream.close()
+        try:
+            out, err = self.proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, err = self.proc.communicate(timeout=10)
+        self.stdout, self.stderr = out or "", err or ""
         return self.proc.returncode
 
     def _stop_and_collect(self) -> str:
