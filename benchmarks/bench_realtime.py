@@ -26,10 +26,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from nao_imitation_env.transport.naoqi import NaoqiTransport, import_qi  # noqa: E402
-
-import_qi()  # before pinocchio (see commands/deploy.py)
-
 import numpy as np  # noqa: E402
 from bench_naoqi import measure  # noqa: E402
 
@@ -38,6 +34,7 @@ from nao_imitation_env.realtime.live_source import LiveSource  # noqa: E402
 from nao_imitation_env.realtime.loop import LoopConfig, RealtimeLoop  # noqa: E402
 from nao_imitation_env.robot.model import NaoModel  # noqa: E402
 from nao_imitation_env.standin.process import StandinProcess  # noqa: E402
+from nao_imitation_env.transport.naoqi import NaoqiTransport  # noqa: E402
 
 
 def main() -> None:

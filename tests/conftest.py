@@ -6,11 +6,6 @@ import os
 from pathlib import Path
 
 import pytest
-import qi  # noqa: F401  libqi before pinocchio (see below)
-
-# libqi must be loaded before pinocchio in a process: the other way round a refused connection
-# never completes (the process hangs) and a robot killed mid-run segfaults the client
-# (tests/test_transport_naoqi.py after any test that imported pinocchio).
 
 import nao_imitation_env  # noqa: F401  (before any test module imports pinocchio: libqi first)
 

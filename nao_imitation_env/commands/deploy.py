@@ -52,11 +52,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from nao_imitation_env.transport.naoqi import import_qi
-
-    # libqi before pinocchio: with pinocchio loaded first, a refused qi connection never
-    # completes and the process hangs (a clash of the two libraries' bundled dependencies).
-    import_qi()
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.realtime.session import build_and_run, exit_status
     from nao_imitation_env.transport.naoqi import NaoqiTransport
