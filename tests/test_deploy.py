@@ -49,8 +49,13 @@ class Command:
             text=True,
         )
         self.lines: list[tuple[float, str]] = []
+        self._out: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
+        self._out_reader = threading.Thread(
+            target=lambda: self._out.append(self.proc.stdout.read()), daemon=True
+        )
+        self._out_reader.start()
 
     def _read(self) -> None:
         for line in self.proc.stderr:
@@ -68,9 +73,11 @@ class Command:
         raise AssertionError(f"no stderr line with {text!r}: {self.stderr()}")
 
     def finish(self, timeout_s: float = 60.0) -> tuple[int, str]:
-        out, _ = self.proc.communicate(timeout=timeout_s)
+        """Wait for the exit; (exit status, all of stdout)."""
+        self.proc.wait(timeout=timeout_s)
         self._reader.join(timeout=5)
-        return self.proc.returncode, out
+        self._out_reader.join(timeout=5)
+        return self.proc.returncode, "".join(self._out)
 
     def stderr(self) -> str:
         return "\n".join(line for _, line in self.lines)
