@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 from conftest import PROJECT_ROOT
 
-from nao_imitation_env.evaluation.episode import run_episode
+from nao_imitation_env.evaluation.episode import ClosedLoop, EpisodeConfig, run_episode
+from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.transport.mujoco_sim import Perturbations
 from nao_imitation_env.evaluation.report import EPISODE_FIELDS, check_episode, load_report
 from nao_imitation_env.robot import NaoModel
 
@@ -28,6 +30,42 @@ def take_named(real_takes, stem):
     return matches[0]
 
 
+def _shoved(settle_s: float) -> EpisodeConfig:
+    """One 70 N shove 2.6 s after the reset: after the 2 s of standing and engagement and the
+    4 frames of Meri-020, so it lands in the settle time."""
+    push = Perturbations(push_force_n=70.0, push_duration_s=0.1, push_interval_s=(2.6, 2.6))
+    return EpisodeConfig(perturbations=push, settle_s=settle_s)
+
+
+def test_a_fall_after_the_take_counts(real_takes, nao):
+    take = take_named(real_takes, "Meri-020")  # 4 frames: the take ends before the shove
+    alone = run_episode(take, 1.0, seed=0, nao=nao, config=_shoved(0.0))
+    assert not alone["fell"] and alone["settle_s"] == 0.0
+    settled = run_episode(take, 1.0, seed=0, nao=nao, config=_shoved(1.5))
+    assert settled["fell"], "the shove in the settle time must topple the robot"
+    assert settled["fall_time_s"] > read_mvnx(take).duration_s + 0.5
+    # The errors are those of the take alone.
+    assert settled["hand_error_mm"] == pytest.approx(alone["hand_error_mm"], abs=1e-9)
+
+
+def test_the_settle_time_holds_the_last_frame_as_new_frames(real_takes, nao):
+    take = read_mvnx(take_named(real_takes, "left_arm_up"))
+    loop = ClosedLoop(take, 2.0, seed=1, nao=nao, config=EpisodeConfig(settle_s=1.0))
+    loop.reset()
+    samples = []
+    while not loop.done:
+        loop.tick()
+        if loop.settling:
+            samples.append((loop.frame.sample, loop.frame.time_s))
+            np.testing.assert_allclose(
+                loop.frame.positions_world_m, take.frame(take.num_frames - 1).positions_world_m
+            )
+    assert len(samples) == 50  # 1 s at 50 Hz
+    assert len(set(samples)) == len(samples)  # a new frame every tick: never a stale reference
+    assert loop.controller.safety.stale_ticks == 0
+    assert not loop.metrics.fell
+
+
 def test_real_arm_take_in_closed_loop(real_takes, nao):
     take = take_named(real_takes, "left_arm_up")
     soles, hands = [], []
@@ -41,7 +79,9 @@ def test_real_arm_take_in_closed_loop(real_takes, nao):
     assert list(record)[: len(EPISODE_FIELDS)] == list(EPISODE_FIELDS)
     assert record["take"] == "left_arm_up" and record["policy"] == "none"
     assert record["fell"] is False, record["fall_reason"]
-    assert record["duration_s"] == pytest.approx(5.35, abs=0.03)
+    # The take (5.35 s) and the settle time after it, holding its last frame.
+    assert record["settle_s"] == 1.5
+    assert record["duration_s"] == pytest.approx(5.35 + 1.5, abs=0.03)
     # The feet stay where they stand: no sliding (xy) and no lifting in an arm take.
     soles = np.array(soles)
     slide_mm = 1000 * np.linalg.norm(soles[:, :, :2] - soles[0, :, :2], axis=2).max()

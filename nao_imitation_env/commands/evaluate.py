@@ -23,6 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rate", type=float, default=50.0, choices=(50.0, 100.0), metavar="HZ",
         help="control rate: 50 (as ALMotion, default) or 100 (as the DCM)",
     )  # fmt: skip
+    parser.add_argument(
+        "--settle", type=float, default=1.5, metavar="S",
+        help="seconds the robot holds each take's last frame after it; a fall then counts (1.5)",
+    )  # fmt: skip
     parser.add_argument("--out", required=True, metavar="DIR", help="folder for the report")
     parser.add_argument(
         "--jobs", type=int, default=0, help="worker processes (default: one per core)"
@@ -54,12 +58,12 @@ def _init_worker() -> None:
     _NAO = NaoModel.load()
 
 
-def _run_job(job: tuple[str, float, int, str, str | None, float]) -> dict:
+def _run_job(job: tuple[str, float, int, str, str | None, float, float]) -> dict:
     """One episode; user-caused errors come back as an ``error`` record instead of raising."""
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.evaluation.episode import EpisodeConfig, run_episode
 
-    take, speed, seed, policy, plot, rate_hz = job
+    take, speed, seed, policy, plot, rate_hz, settle_s = job
     try:
         return run_episode(
             take,
@@ -67,7 +71,7 @@ def _run_job(job: tuple[str, float, int, str, str | None, float]) -> dict:
             seed,
             None if policy == "none" else policy,
             nao=_NAO,
-            config=EpisodeConfig(control_rate_hz=rate_hz),
+            config=EpisodeConfig(control_rate_hz=rate_hz, settle_s=settle_s),
             plot_path=plot,
         )
     except NaoImitationError as exc:
@@ -84,10 +88,12 @@ def main(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from nao_imitation_env.commands.run import check_settle
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.evaluation.takes import resolve_takes
 
     speeds = parse_speeds(args.speeds)
+    check_settle(args.settle)
     if args.seeds < 1:
         raise NaoImitationError(f"--seeds {args.seeds}: must be at least 1")
     if args.jobs < 0:
@@ -106,6 +112,7 @@ def main(args: argparse.Namespace) -> int:
             args.policy,
             None if args.no_plots else str(out / episode_plot_name(take.stem, speed, seed)),
             args.rate,
+            args.settle,
         )
         for take in takes
         for speed in speeds

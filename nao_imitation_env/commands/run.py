@@ -25,6 +25,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="control rate: 50 (as ALMotion, default) or 100 (as the DCM)",
     )  # fmt: skip
     parser.add_argument("--policy", default="none", help="'none' or an SB3 residual policy file")
+    parser.add_argument(
+        "--settle", type=float, default=1.5, metavar="S",
+        help="seconds the robot holds the take's last frame after it; a fall then counts (1.5)",
+    )  # fmt: skip
     parser.add_argument("--viewer", action="store_true", help="watch in MuJoCo's viewer (display)")
     parser.add_argument("--video", metavar="OUT.mp4", help="render the robot beside the human")
     parser.add_argument("--json", action="store_true", help="print the episode record as JSON")
@@ -41,6 +45,8 @@ def format_record(r: dict) -> str:
         if r["fell"]
         else f"no fall in {r['duration_s']:.2f} s"
     )
+    if r.get("settle_s") and not r["fell"]:
+        verdict += f" (the take, then {r['settle_s']:g} s holding its last frame)"
     joint = "–" if r["joint_rmse_deg"] is None else f"{r['joint_rmse_deg']:.2f} deg"
     step = (
         "–"
@@ -62,6 +68,14 @@ def format_record(r: dict) -> str:
     )
 
 
+def check_settle(settle_s: float) -> None:
+    """Raise a user error unless ``--settle`` is a finite number of seconds >= 0."""
+    from nao_imitation_env.errors import NaoImitationError
+
+    if not math.isfinite(settle_s) or settle_s < 0.0:
+        raise NaoImitationError(f"--settle {settle_s}: must be a number of seconds >= 0")
+
+
 def _check_display() -> None:
     from nao_imitation_env.errors import NaoImitationError
 
@@ -79,6 +93,7 @@ def main(args: argparse.Namespace) -> int:
 
     if not math.isfinite(args.speed) or not 0.5 <= args.speed <= 3.0:
         raise NaoImitationError(f"--speed {args.speed}: must be between 0.5 and 3")
+    check_settle(args.settle)
     if args.viewer:
         _check_display()
     if args.video:
@@ -93,7 +108,7 @@ def main(args: argparse.Namespace) -> int:
     policy = None if args.policy == "none" else args.policy
     hooks = _Hooks(video_path=args.video, viewer=args.viewer, pacer_cls=RealTimePacer)
     try:
-        config = EpisodeConfig(control_rate_hz=args.rate)
+        config = EpisodeConfig(control_rate_hz=args.rate, settle_s=args.settle)
         record = run_episode(take, args.speed, args.seed, policy, config=config, on_tick=hooks)
     finally:
         hooks.close()

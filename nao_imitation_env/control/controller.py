@@ -47,6 +47,11 @@ from nao_imitation_env.balance.support_polygon import SupportPolygon
 from nao_imitation_env.control.contact import Contact
 from nao_imitation_env.control.cop import FsrCop
 from nao_imitation_env.control.engagement import EngagePose, engagement_weight
+from nao_imitation_env.control.feasibility import (
+    FeasibilityConfig,
+    MeasuredCapturePoint,
+    SwingGuard,
+)
 from nao_imitation_env.control.geometry import flat_on_floor, tilt_rad
 from nao_imitation_env.control.nao_stack import LEG_JOINTS, build_nao_stack
 from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
@@ -140,6 +145,9 @@ class ControllerConfig:
             ``stand`` for the human's pose at full speed and the measured CoP reached the sole
             edge in the first second. Closed-loop episodes run it on the take's first frame
             before the take starts (``EpisodeConfig.preroll_s``).
+        feasibility: the feasibility guard of single support (measured capture point, bounded
+            swing, postponed lift, foot put back down; :mod:`~nao_imitation_env.control.
+            feasibility`).
     """
 
     control_rate_hz: float = 50.0
@@ -160,6 +168,7 @@ class ControllerConfig:
     min_foot_force_n: float = 2.0
     self_collision: bool = True
     engage_s: float = 1.0
+    feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
 
     @property
     def dt_s(self) -> float:
@@ -252,6 +261,8 @@ class Controller:
         self._hand_ids = [nao_model.pin_frame_id(s) for s in nao.HAND_SITES.values()]
         self.contact = Contact(self.stack, self._sole_ids, self.config.lift_margin_m)
         self._cop = FsrCop(nao_model, self.config.min_foot_force_n)
+        self.capture = MeasuredCapturePoint(nao_model, self._sole_ids, self.config.feasibility)
+        self.guard = SwingGuard(self.config.feasibility, self.dt_s)
         # Hip-pitch joints, their offsets from the torso origin (torso frame) and the hip-ankle
         # distance with the knee at knee_reach_rad.
         self._hip_ids = [model.getJointId(f"{s}HipPitch") for s in "LR"]
@@ -308,6 +319,7 @@ class Controller:
         self.solver.state.update(q)
         self.stack.base_height.set_target_from_state(self.solver.state)
         self.stack.base_orientation.set_target_from_state(self.solver.state)
+        self.stack.base_orientation_single.set_target_from_state(self.solver.state)
         self.stack.head_orientation.set_target_from_state(self.solver.state)
         self.stack.left_hand.set_target_from_state(self.solver.state)
         self.stack.right_hand.set_target_from_state(self.solver.state)
@@ -326,6 +338,8 @@ class Controller:
         self._last_sample: tuple[int, float] | None = None
         self._tipping = False
         self._cop_correction = np.zeros(2)
+        self.capture.reset()
+        self.guard.reset()
         self.servo.reset()
         self.last = None
 
@@ -359,9 +373,14 @@ class Controller:
 
         support_phase = targets.support_phase if targets is not None else SupportPhase.DOUBLE
         support_pose = support_frame_pose(support_phase, *self.contact.sole_poses())
-        self.contact.update(
-            support_phase, self.solver.state, self._q, self.balance.com_m, self.balance.dcm_m
+        dcm = self.capture.update(
+            state,
+            (self.contact.is_stance(0), self.contact.is_stance(1)),
+            self.contact.soles_world,
+            self._torso_yaw_rad(),
+            self.dt_s,
         )
+        self._update_contact(support_phase, dcm)
         polygon = SupportPolygon.from_feet(
             self.contact.phase, *self.contact.sole_poses(), frame="world"
         )
@@ -374,7 +393,8 @@ class Controller:
             balance_out = self._balance(
                 targets, support_pose, polygon, cop, residual_com_m, preview
             )
-            self._set_hqp_targets(targets, support_pose, balance_out, polygon)
+            tilt_excess = tilt_rad(state.torso_quat_wxyz) - planned_tilt
+            self._set_hqp_targets(targets, support_pose, balance_out, polygon, dcm, tilt_excess)
             hqp = self.solver.solve(self._q)
             self._q = hqp.q_next
         q_plan_rad = self._q[self.nao.pin_q_idx].copy()
@@ -398,7 +418,39 @@ class Controller:
         )
         return command
 
+    def guard_report(self) -> dict[str, float | int]:
+        """What the feasibility guard gave up so far: ``swing_limited_s``, ``guard_events``."""
+        return self.guard.report()
+
     # -- the pieces of a tick ----------------------------------------------------------------------
+    def _update_contact(self, wanted: SupportPhase, dcm: np.ndarray | None) -> None:
+        """Move the contact phase towards ``wanted`` as the feasibility guard allows: a lift
+        waits for the measured capture point over the stance sole, a foot the guard puts
+        down ends the single support, and a foot still in the air stays in single support
+        until the guard has lowered it."""
+        contact, guard = self.contact, self.guard
+        before = contact.phase
+        postponed = False
+        if before == SupportPhase.DOUBLE and wanted != SupportPhase.DOUBLE:
+            stance = SupportPolygon.from_feet(wanted, *contact.sole_poses(), frame="world")
+            if not guard.lift_allowed(stance, dcm):
+                wanted, postponed = SupportPhase.DOUBLE, True
+        elif before != SupportPhase.DOUBLE:
+            if guard.is_down():
+                wanted = SupportPhase.DOUBLE
+            elif wanted != before and guard.is_airborne():
+                wanted = before
+        contact.update(wanted, self.solver.state, self._q, self.balance.com_m, self.balance.dcm_m)
+        if contact.phase != before:
+            if before == SupportPhase.DOUBLE:
+                k = 1 if contact.phase == SupportPhase.LEFT else 0
+                self.solver.state.update(self._q)
+                guard.begin(self.solver.state.frame_placement(self._sole_ids[k]))
+            else:
+                guard.end()
+        limited = postponed or (contact.phase != SupportPhase.DOUBLE and guard.limited)
+        guard.account(limited)
+
     def _retarget(self, frame: HumanFrame | None) -> bool:
         """Feed a new frame to the retargeter; True if it was new."""
         if frame is None:
@@ -470,6 +522,8 @@ class Controller:
         support_pose: np.ndarray,
         balance_out: BalanceOutput,
         polygon: SupportPolygon,
+        dcm: np.ndarray | None,
+        tilt_excess_rad: float,
     ) -> None:
         stack = self.stack
         yaw = float(support_pose[2])
@@ -500,23 +554,44 @@ class Controller:
         stack.right_hand.set_target_position(pose.hands_world_m[1])
         stack.base_height.set_target_position(np.array([0.0, 0.0, pose.base_z_m]))
         stack.base_orientation.set_target_rotation(pose.base_rotation)
+        stack.base_orientation_single.set_target_rotation(pose.base_rotation)
         stack.head_orientation.set_target_rotation(pose.head_rotation)
         stack.joints.set_target(pose.q_tracked_rad)
+        if self.contact.phase != SupportPhase.DOUBLE:
+            self._set_swing_target(targets, rz, origin, polygon, dcm, tilt_excess_rad)
+
+    def _set_swing_target(
+        self,
+        targets: Targets,
+        rz: np.ndarray,
+        origin: np.ndarray,
+        polygon: SupportPolygon,
+        dcm: np.ndarray | None,
+        tilt_excess_rad: float,
+    ) -> None:
+        """The swing sole's target: the human's, as far and as fast as the feasibility guard
+        allows (flat towards its pre-lift place when the guard lowers it or the human is
+        back on both feet)."""
+        stack, guard = self.stack, self.guard
+        k = 1 if self.contact.phase == SupportPhase.LEFT else 0
+        human = None
         if (
-            self.contact.phase != SupportPhase.DOUBLE
+            targets.support_phase == self.contact.phase
             and targets.swing_foot_position_support_m is not None
         ):
-            swing = (
-                stack.right_foot_swing
-                if self.contact.phase == SupportPhase.LEFT
-                else stack.left_foot_swing
-            )
-            swing.set_target(
-                pin.SE3(
-                    self._swing_rotation(rz @ targets.swing_foot_rotation_support),
-                    rz @ targets.swing_foot_position_support_m + origin,
-                )
-            )
+            human = rz @ targets.swing_foot_position_support_m + origin
+            hip = self.solver.state.data.oMi[self._hip_ids[k]].translation
+            human = guard.reachable(human, hip)
+        else:
+            guard.lowered = False
+        margin = None if dcm is None else float(polygon.signed_distance(dcm))
+        position = guard.target(human, margin, tilt_excess_rad)
+        human_rotation = None
+        if human is not None:
+            human_rotation = self._swing_rotation(rz @ targets.swing_foot_rotation_support)
+        rotation = guard.orientation(human_rotation)
+        swing = stack.left_foot_swing if k == 0 else stack.right_foot_swing
+        swing.set_target(pin.SE3(rotation, position))
 
     def _swing_rotation(self, rotation: np.ndarray) -> np.ndarray:
         """The swing sole's target rotation tilted back towards level so that its tilt (angle
@@ -572,6 +647,10 @@ class Controller:
             offset_z = float(base_rotation[2] @ self._hip_offsets_m[k])
             highest = min(highest, math.sqrt(max(reach2 - d2, 0.0)) - offset_z)
         return min(base_z_m, nao.FOOT_HEIGHT_M + highest)
+
+    def _torso_yaw_rad(self) -> float:
+        x, y, z, w = self._q[3:7]
+        return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
     def _torso_quat_wxyz(self) -> np.ndarray:
         x, y, z, w = self._q[3:7]

@@ -14,9 +14,12 @@ from ``takes`` (default: the bundled synthetic takes in ``mocap/demo`` plus the 
 ``NAO_IMITATION_TAKES`` when set), a speed uniformly from ``speed_range`` (default 1.0 to 2.0,
 within 0.5 to 3) and the simulator's seed (start offsets, pushes, sensor noise).
 ``options={"take": path, "speed": s}`` fixes the take or the speed (the other draws are made
-all the same, so they do not shift). The robot settles ``settle_s`` (0.5 s) on ``stand``, then
-engages on the take's first frame for ``preroll_s`` (1.5 s: the controller blends from the held
-pose to the retargeted one) before the take starts; neither is part of the episode.
+all the same, so they do not shift); ``options={"settle_s": s}`` sets the settle time of this
+episode. The robot holds ``stand`` for ``stand_s`` (0.5 s), then engages on the take's first
+frame for ``preroll_s`` (1.5 s: the controller blends from the held pose to the retargeted one)
+before the take starts; neither is part of the episode. After the take it holds the take's last
+frame for ``settle_s`` (``EpisodeConfig.settle_s``, 1.5 s): those steps are part of the episode
+(a fall then terminates it), the episode's errors are averaged over the take alone.
 Everything is deterministic under ``reset(seed=...)``.
 
 ## Action space
@@ -75,7 +78,8 @@ tracking reward of the rest of the take; ``info["reward_terms"]`` has each weigh
 ## Episode end
 - **terminated** when the robot falls (DESIGN.md ``fell``: torso origin below 0.20 m, torso tilt
   over 50 deg, or a body other than the feet touching the floor);
-- **truncated** when the take has been played to its end (``duration / speed / dt`` steps).
+- **truncated** when the take has been played to its end and the settle time after it has
+  passed (``(duration / speed + settle_s) / dt`` steps).
 
 ## info
 Every step (and ``reset``) with this tick's values under DESIGN.md's metric names (None when
@@ -83,11 +87,12 @@ not available): ``hand_error_mm``, ``foot_error_mm`` (swing foot, single support
 ``joint_rmse_deg``, ``com_error_mm``, ``zmp_margin_mm`` (the episode reports its minimum as
 ``zmp_margin_min_mm``); the episode so far:
 ``fell``, ``fall_time_s``, ``limit_violations``; and ``take`` (file stem), ``speed``,
-``sim_seed``, ``reward_terms``. At the last step also ``episode_metrics``: the episode's full
-``report.json`` record (``policy`` = ``"env"``), the same as ``run_episode`` gives; its
-``step_ms_median`` and ``step_ms_p99`` are compute times, the only values that are not
-deterministic. (Not
-``episode``: Gymnasium's and SB3's episode-statistics wrappers own that key.)
+``sim_seed``, ``reward_terms``, ``settling`` (the take has ended), and the feasibility
+guard's ``swing_limited_s`` and ``guard_events`` so far. At the last step also
+``episode_metrics``: the episode's full ``report.json`` record (``policy`` = ``"env"``), the
+same as ``run_episode`` gives; its ``step_ms_median`` and ``step_ms_p99`` are compute times,
+the only values that are not deterministic. (Not ``episode``: Gymnasium's and SB3's
+episode-statistics wrappers own that key.)
 
 ## Rendering
 ``render_mode="rgb_array"``: the robot beside a stick figure of the human reference (MuJoCo
@@ -103,6 +108,7 @@ reward_weights=None, render_mode=None)``, see :class:`NaoImitationEnv`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Sequence
@@ -236,11 +242,17 @@ class NaoImitationEnv(gym.Env):
             speed = float(options["speed"])
             if not MIN_SPEED <= speed <= MAX_SPEED:
                 raise ValueError(f"reset: speed {speed} outside [{MIN_SPEED}, {MAX_SPEED}]")
+        config = self.episode_config
+        if options.get("settle_s") is not None:
+            settle_s = float(options["settle_s"])
+            if not (math.isfinite(settle_s) and settle_s >= 0.0):
+                raise ValueError(f"reset: settle_s {settle_s} must be a number of seconds >= 0")
+            config = dataclasses.replace(config, settle_s=settle_s)
         if self.loop is not None:
             self.loop.close()
         self._take_path = path
         self.loop = ClosedLoop(
-            self._take(path), speed, self._sim_seed, nao=self._nao, config=self.episode_config
+            self._take(path), speed, self._sim_seed, nao=self._nao, config=config
         )
         self.loop.reset()
         self._observer.reset()
@@ -257,7 +269,7 @@ class NaoImitationEnv(gym.Env):
         obs = self._observer(loop)
         tick = self._tick_metrics(truth)
         terminated = bool(loop.metrics.fell)
-        truncated = not terminated and loop.source.finished(loop.sim.time_s)
+        truncated = not terminated and loop.done
         terms = self._reward_terms(tick, terminated, a)
         reward = float(sum(terms.values()))
         info = self._info(tick, terms)
@@ -359,4 +371,6 @@ class NaoImitationEnv(gym.Env):
             "speed": self.loop.speed,
             "sim_seed": self._sim_seed,
             "reward_terms": terms,
+            "settling": self.loop.settling,
+            **self.loop.controller.guard_report(),
         }

@@ -8,13 +8,15 @@ Per control tick (period T, 20 ms at 50 Hz), top to bottom::
     state   = sim.read_state()                       # encoders, IMU, FSRs (no ground truth)
     metrics.add(sim.ground_truth(), what the controller aimed at, the command sent)
 
-The take starts after ``settle_s`` of holding ``stand`` (through a safety layer), so the seeded
+The take starts after ``stand_s`` of holding ``stand`` (through a safety layer), so the seeded
 start offsets have died out when imitation begins, and ``preroll_s`` of engagement: the
 controller is fed the take's first frame, restamped each tick as a person standing still in the
 start pose would stream it, so its engagement ramp (``ControllerConfig.engage_s``) brings the
-robot from ``stand`` to that pose before the take plays. The metrics start with the take. The
-episode ends with the take or at the first fall. Nothing in the loop but the metrics reads the
-ground truth.
+robot from ``stand`` to that pose before the take plays. The metrics start with the take. After
+the take the controller is fed its last frame, restamped likewise, for ``settle_s``: a fall in
+that time counts (a robot falling as the take ends has fallen), the tracking errors are
+averaged over the take alone. The episode ends after the settle time or at the first fall.
+Nothing in the loop but the metrics reads the ground truth.
 
 Frames: the controller plans in its own floor frame (the soles' mid frame at
 :meth:`Controller.reset`); the simulator's world differs by the seeded start offset. The
@@ -39,7 +41,7 @@ from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
 from nao_imitation_env.evaluation.metrics import EpisodeMetrics
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.mvnx import read_mvnx
-from nao_imitation_env.human.source import TakeSource, holding_start_pose
+from nao_imitation_env.human.source import TakeSource, holding_end_pose, holding_start_pose
 from nao_imitation_env.human.take import Take
 from nao_imitation_env.robot.model import NaoModel
 from nao_imitation_env.transport.mujoco_sim import (
@@ -60,9 +62,11 @@ class EpisodeConfig:
 
     Attributes:
         control_rate_hz: control ticks per second (50 as ALMotion; 100 as the DCM).
-        settle_s: seconds of holding ``stand`` before the engagement.
+        stand_s: seconds of holding ``stand`` before the engagement.
         preroll_s: seconds of engagement on the take's first frame before the take starts (not
-            in the metrics; 0: the take starts right after ``settle_s``).
+            in the metrics; 0: the take starts right after ``stand_s``).
+        settle_s: seconds of holding the take's last frame after it; a fall then counts, the
+            errors do not include it (0: the episode ends with the take).
         perturbations: what the seed randomises (start offsets, pushes); default
             :meth:`Perturbations.evaluation`.
         noise: sensor noise; default :meth:`SensorNoise.small`.
@@ -70,8 +74,9 @@ class EpisodeConfig:
     """
 
     control_rate_hz: float = 50.0
-    settle_s: float = 0.5
+    stand_s: float = 0.5
     preroll_s: float = 1.5
+    settle_s: float = 1.5
     perturbations: Perturbations = field(default_factory=Perturbations.evaluation)
     noise: SensorNoise = field(default_factory=SensorNoise.small)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
@@ -172,23 +177,26 @@ class ClosedLoop:
         self.frame: HumanFrame | None = None
         self.truth: GroundTruth | None = None
         self.to_world: _ToWorld | None = None
+        self._held_ticks = 0
 
     # -- the loop ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
-        """Start pose (seeded offsets), settle on ``stand``, then start the take."""
+        """Start pose (seeded offsets), hold ``stand``, engage, then start the take."""
         if seed is not None:
             self.seed = int(seed)
         sim = self.sim
         state = sim.reset(seed=self.seed)
-        settle = SafetyLayer(sim.control_period_s, self.nao.stand_joints_rad(), self.config.safety)
-        settle.reset(state.q_rad, state.time_s)
+        standing = SafetyLayer(
+            sim.control_period_s, self.nao.stand_joints_rad(), self.config.safety
+        )
+        standing.reset(state.q_rad, state.time_s)
         stand = self.nao.stand_joints_rad()
-        for _ in range(round(self.config.settle_s / sim.control_period_s)):
-            sim.send(settle.filter(stand, sim.time_s, new_reference=True))
+        for _ in range(round(self.config.stand_s / sim.control_period_s)):
+            sim.send(standing.filter(stand, sim.time_s, new_reference=True))
             sim.wait_next_tick()
         self.state = sim.read_state()
         self.truth = sim.ground_truth()
-        self.controller.reset(self.state, last_command_rad=settle.last_command_rad)
+        self.controller.reset(self.state, last_command_rad=standing.last_command_rad)
         self.to_world = _ToWorld(controller_frame_in_world(self.truth))
         self._preroll()
         self.source = TakeSource(self.take, self.speed, start_s=sim.time_s)
@@ -199,6 +207,7 @@ class ClosedLoop:
             record_trace=self.record_trace,
         )
         self.frame = None
+        self._held_ticks = 0
 
     def _preroll(self) -> None:
         """Feed ``preroll_s`` of the take's start pose held still (one new frame a tick)."""
@@ -215,7 +224,12 @@ class ClosedLoop:
         sim, source = self.sim, self.source
         if source is None or self.metrics is None:
             raise RuntimeError("ClosedLoop.reset() must come first")
-        self.frame = source.latest(sim.time_s)
+        if source.finished(sim.time_s):  # the settle time: the last pose held, new frames
+            self._held_ticks += 1
+            period_take_s = sim.control_period_s * self.speed
+            self.frame = holding_end_pose(self.take, self._held_ticks, period_take_s)
+        else:
+            self.frame = source.latest(sim.time_s)
         command = self.controller.step(self.frame, self.state, residual_com_m=residual_com_m)
         sim.send(command)
         sim.wait_next_tick()
@@ -224,16 +238,25 @@ class ClosedLoop:
         self.metrics.add(
             self.truth,
             q_cmd_rad=command.q_cmd_rad,
+            settling=self._held_ticks > 0,
             **_metric_targets(self.controller.last, self.to_world),
         )
         return self.truth
 
     @property
+    def settling(self) -> bool:
+        """The take has ended; the robot holds its last frame (``settle_s``)."""
+        return self._held_ticks > 0
+
+    @property
     def done(self) -> bool:
-        """The take has ended or the robot has fallen."""
+        """The robot has fallen, or the take and the settle time after it have ended."""
         if self.source is None or self.metrics is None:
             return True
-        return self.metrics.fell or self.source.finished(self.sim.time_s)
+        if self.metrics.fell:
+            return True
+        settle_ticks = round(self.config.settle_s / self.sim.control_period_s)
+        return self.source.finished(self.sim.time_s) and self._held_ticks >= settle_ticks
 
     def result(self, take_name: str, policy_name: str) -> dict[str, Any]:
         """The episode record of ``report.json`` (EPISODE_FIELDS, then diagnostics)."""
@@ -247,6 +270,8 @@ class ClosedLoop:
             **{k: metrics[k] for k in metrics if k not in ("ticks", "fall_reason")},
             "fall_reason": metrics["fall_reason"],
             "control_rate_hz": self.config.control_rate_hz,
+            "settle_s": self.config.settle_s,
+            **self.controller.guard_report(),
             "ticks": metrics["ticks"],
             "clamped_count": safety.clamped_count,
             "rejected_count": safety.rejected_count,

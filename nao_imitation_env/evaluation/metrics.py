@@ -20,8 +20,10 @@ computes, over the ticks from the start of the take until the end or the fall:
 - ``limit_violations``: commands sent outside a joint's position limits or moving faster than
   its velocity limit from the previous command (see :func:`command_within_limits`).
 
-Ticks after a fall are ignored: errors describe the tracking while the robot was up. Metrics
-with no data are None (``null`` in JSON), never a made-up number.
+Ticks after a fall are ignored: errors describe the tracking while the robot was up. Ticks of
+the settle time after the take (``settling=True``: the robot holds the take's last frame) count
+for ``fell``, ``limit_violations`` and ``zmp_margin_min_mm``, not for the tracking errors or the
+step times. Metrics with no data are None (``null`` in JSON), never a made-up number.
 """
 
 from __future__ import annotations
@@ -154,6 +156,7 @@ class EpisodeMetrics:
         com_ref_world_m: np.ndarray | None = None,
         zmp_ref_world_m: np.ndarray | None = None,
         step_ms: float | None = None,
+        settling: bool = False,
     ) -> bool:
         """Record one tick; returns True once the robot has fallen (then further ticks are
         ignored).
@@ -168,6 +171,8 @@ class EpisodeMetrics:
             com_ref_world_m: (2,) or (3,) CoM reference (its xy is used), world.
             zmp_ref_world_m: (2,) the balance filter's ZMP reference, world (plots only).
             step_ms: the controller's compute time for this step, ms.
+            settling: a tick of the settle time after the take (falls, limits and the CoP
+                margin count; the errors and step times do not).
         """
         if self.fell:
             return True
@@ -178,6 +183,8 @@ class EpisodeMetrics:
             if not command_within_limits(q_cmd_rad, self._prev_cmd, self.control_period_s):
                 self.limit_violations += 1
             self._prev_cmd = np.array(q_cmd_rad, dtype=float)
+        if settling:
+            step_ms = hand_targets_world_m = swing_foot_target_world_m = q_human_rad = None
         if step_ms is not None and math.isfinite(step_ms):
             self._step_ms.append(float(step_ms))
 
@@ -201,7 +208,7 @@ class EpisodeMetrics:
         if com_ref_world_m is not None:
             com_ref_xy = np.asarray(com_ref_world_m, dtype=float)[:2]
             err = float(np.linalg.norm(truth.com_world_m[:2] - com_ref_xy))
-            if math.isfinite(err):
+            if math.isfinite(err) and not settling:
                 self._com_sum_m += err
                 self._com_n += 1
 

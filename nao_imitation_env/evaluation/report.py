@@ -6,7 +6,9 @@ data) and may carry diagnostics after them (``fall_reason``, ``ticks``, safety c
 summary has the totals and, per playback speed (``by_speed``, ascending), the episode count,
 falls, ``fall_rate`` = falls / episodes, and the mean of each error metric over the episodes
 that have it (the minimum for ``zmp_margin_min_mm``, the maximum for ``step_ms_p99``, the sum
-for ``limit_violations``).
+for ``limit_violations``). Where the episodes carry them, the summary also records the settle
+time after each take (``settle_s``: one number, or the sorted distinct values) and each speed
+group the feasibility guard's totals (``swing_limited_s``, ``guard_events``: summed).
 """
 
 from __future__ import annotations
@@ -49,6 +51,8 @@ MEAN_METRICS: tuple[str, ...] = (
     "com_error_mm",
     "step_ms_median",
 )
+#: The feasibility guard's per-episode diagnostics, summed per speed in the summary.
+GUARD_METRICS: tuple[str, ...] = ("swing_limited_s", "guard_events")
 #: Episode metrics that are a number, or null when an episode had no data for them.
 _NUMBER_OR_NULL = tuple(
     f
@@ -107,7 +111,15 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "takes": sorted({e["take"] for e in episodes}),
         "policies": sorted({e["policy"] for e in episodes}),
         "by_speed": by_speed,
+        "settle_s": _settle_s(episodes),
     }
+
+
+def _settle_s(episodes: Sequence[dict[str, Any]]) -> float | list[float] | None:
+    values = sorted({float(e["settle_s"]) for e in episodes if e.get("settle_s") is not None})
+    if not values:
+        return None
+    return values[0] if len(values) == 1 else values
 
 
 def build_report(episodes: Iterable[dict[str, Any]]) -> dict[str, Any]:
@@ -179,6 +191,7 @@ def markdown(
         "of the take or the fall; the ZMP margin is the smallest signed distance of the measured "
         "centre of pressure to the support polygon (positive inside).",
         "",
+        *_settle_line(summary.get("settle_s")),
         "## By playback speed",
         "",
         "| speed | episodes | falls | fall rate | hand mm | foot mm | joint RMSE deg | CoM mm "
@@ -212,6 +225,7 @@ def markdown(
             f"| {_fmt(e['step_ms_median'], 2)} | {_fmt(e['step_ms_p99'], 2)} "
             f"| {e['limit_violations']} |"
         )
+    lines += _guard_section(report["episodes"])
     falls = [e for e in report["episodes"] if e["fell"] and e.get("fall_reason")]
     if falls:
         lines += ["", "## Falls", ""]
@@ -227,6 +241,44 @@ def markdown(
         lines += ["", "CoM and measured CoP against the support polygon, per episode:", ""]
         lines += [f"- [{Path(p).stem}]({p})" for p in episode_plots]
     return "\n".join(lines) + "\n"
+
+
+def _settle_line(settle_s: Any) -> list[str]:
+    if settle_s is None:
+        return []
+    values = settle_s if isinstance(settle_s, list) else [settle_s]
+    text = " or ".join(f"{v:g}" for v in values)
+    return [
+        f"After each take the robot holds its last frame for {text} s; a fall then counts as a "
+        "fall, the errors are averaged over the take alone.",
+        "",
+    ]
+
+
+def _guard_section(episodes: Sequence[dict[str, Any]]) -> list[str]:
+    """What the feasibility guard gave up, per episode in which it acted."""
+    acted = [e for e in episodes if (e.get("guard_events") or 0) > 0]
+    if not any(e.get("guard_events") is not None for e in episodes):
+        return []
+    lines = [
+        "",
+        "## Feasibility guard",
+        "",
+        f"The guard acted in {len(acted)} of {len(episodes)} episodes (swing slowed, lowered or "
+        "held while the measured capture point neared the stance sole's edge).",
+    ]
+    if acted:
+        lines += [
+            "",
+            "| take | speed | seed | swing limited s | guard events |",
+            "|---|---:|---:|---:|---:|",
+        ]
+        lines += [
+            f"| {e['take']} | {e['speed']:g}x | {e['seed']} | {_fmt(e['swing_limited_s'], 2)} "
+            f"| {e['guard_events']} |"
+            for e in acted
+        ]
+    return lines
 
 
 # -- helpers -----------------------------------------------------------------------------------
@@ -246,6 +298,9 @@ def _group(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
     p99 = [e["step_ms_p99"] for e in episodes if e["step_ms_p99"] is not None]
     group["step_ms_p99"] = max(p99) if p99 else None
     group["limit_violations"] = sum(int(e["limit_violations"]) for e in episodes)
+    for name in GUARD_METRICS:
+        values = [e[name] for e in episodes if e.get(name) is not None]
+        group[name] = sum(values) if values else None
     return group
 
 

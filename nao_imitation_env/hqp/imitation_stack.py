@@ -7,7 +7,8 @@ Levels, highest first (names in quotes are the level names in diagnostics):
 1. "balance": CoM xy inside the (shrunk) support polygon (inequality) and at the balance
    reference (equality); the optional self-collision constraint (inequality,
    :mod:`~nao_imitation_env.hqp.self_collision`): level 0 takes only boxes and equalities.
-2. "feet_base": the swing foot pose (single support); base height.
+2. "feet_base": the swing foot pose (single support); base height; in single support also the
+   base orientation (``base_orientation_single``, the same target as level 4's).
 3. "hands_head": hand positions and head orientation.
 4. "joints": base orientation and joint tracking (legs weighted less).
 5. "regularisation": posture and damping.
@@ -22,6 +23,11 @@ about 200 mm to 2 to 30 mm with this order (measured with ``nao-imitate retarget
 Every task exists in every support phase, so the solver's dimensions never change;
 :meth:`ImitationStack.set_support` switches feet between "fixed" (level 0) and "swing"
 (level 2) by their weights (a zero-weight row neither constrains nor freezes anything).
+
+In single support the stance leg's six degrees of freedom carry the CoM (2), the base height
+(1) and the base orientation (3) exactly, so the orientation joins level 2 there: below the
+hands, a swinging leg's CoM shift was compensated by tipping the torso (30 to 45 degrees of
+planned roll and pitch in a fast kick), which no single foot balances.
 """
 
 from __future__ import annotations
@@ -66,6 +72,7 @@ class ImitationStack:
     right_foot_swing: FrameTask
     base_height: FrameTask
     base_orientation: FrameTask
+    base_orientation_single: FrameTask
     left_hand: FrameTask
     right_hand: FrameTask
     head_orientation: FrameTask
@@ -90,6 +97,7 @@ class ImitationStack:
         self.right_foot_fixed.weight = 1.0 if right_fixed else 0.0
         self.left_foot_swing.weight = 0.0 if left_fixed else self.swing_weight
         self.right_foot_swing.weight = 0.0 if right_fixed else self.swing_weight
+        self.base_orientation_single.weight = 0.0 if phase == "double" else 1.0
         self.support = phase
 
 
@@ -168,6 +176,9 @@ def build_imitation_stack(
     right_swing = FrameTask(model, right_foot, "pose", weight=0.0, name="right_foot_swing")
     base_height = FrameTask(model, base, "position", weight=[0.0, 0.0, 1.0], name="base_height")
     base_orient = FrameTask(model, base, "orientation", name="base_orientation")
+    base_orient_single = FrameTask(
+        model, base, "orientation", weight=0.0, name="base_orientation_single"
+    )
     l_hand = FrameTask(model, left_hand, "position", name="left_hand")
     r_hand = FrameTask(model, right_hand, "position", name="right_hand")
     head_orient = FrameTask(model, head, "orientation", name="head_orientation")
@@ -194,7 +205,7 @@ def build_imitation_stack(
         ),
         Level(
             "feet_base",
-            tasks=[left_swing, right_swing, base_height],
+            tasks=[left_swing, right_swing, base_height, base_orient_single],
             damping=feet_base_damping,
         ),
         Level("hands_head", tasks=[l_hand, r_hand, head_orient], damping=limb_damping),
@@ -214,6 +225,7 @@ def build_imitation_stack(
         right_foot_swing=right_swing,
         base_height=base_height,
         base_orientation=base_orient,
+        base_orientation_single=base_orient_single,
         left_hand=l_hand,
         right_hand=r_hand,
         head_orientation=head_orient,

@@ -87,3 +87,16 @@ def holding_start_pose(take: Take, n: int, period_s: float) -> list[HumanFrame]:
         replace(first, time_s=first.time_s - back * period_s, sample=first.sample - back)
         for back in range(n, 0, -1)
     ]
+
+
+def holding_end_pose(take: Take, k: int, period_s: float) -> HumanFrame:
+    """The ``k``-th frame (``k >= 1``) of a person holding the take's last pose after it ends.
+
+    The last frame restamped ``k * period_s`` later (take time), its sample counter ``k`` past
+    the last one: a new frame to a controller each tick, as a live stream of someone standing
+    still in the final pose would be (the mirror of :func:`holding_start_pose`).
+    """
+    if k < 1:
+        raise ValueError(f"holding_end_pose: k must be >= 1, got {k}")
+    last = take.frame_at(take.start_s + take.duration_s)
+    return replace(last, time_s=last.time_s + k * period_s, sample=last.sample + k)

@@ -424,6 +424,57 @@ def _kick(t: np.ndarray) -> Program:
     return p
 
 
+def _fast_kick(t: np.ndarray) -> Program:
+    """A person's kick: the right knee is chambered (flexed about 125 degrees, thigh 70 degrees
+    up) 0.3 s after the lift starts, the leg snaps out until the ankle is at hip height 0.5 s
+    after the lift, comes back to the chamber and down; the weight goes over the left foot as
+    the lift starts (they overlap, as in people's kicks)."""
+    p = Program.rest(t.size)
+    p.weight[:] = keyframes(t, [(1.0, 0.0), (1.45, 1.0), (2.9, 1.0), (3.4, 0.0)])
+    chamber, extended = (0.05, 0.0, 0.465), (0.80, 0.0, 0.88)
+    p.swing_m[:, _RIGHT] = keyframes(
+        t, [(1.3, (0.0, 0.0, 0.0)), (1.6, chamber), (1.8, extended), (2.05, chamber),
+            (2.45, (0.0, 0.0, 0.0))],
+    )  # fmt: skip
+    p.foot_follows_shank[:, _RIGHT] = keyframes(
+        t, [(1.3, 0.0), (1.6, 1.0), (2.05, 1.0), (2.4, 0.0)]
+    )
+    p.joint_angles_deg[:, _J["jRightShoulder"], 2] = keyframes(
+        t, [(1.3, 0.0), (1.8, -35.0), (2.3, 0.0)]
+    )
+    p.joint_angles_deg[:, _J["jLeftShoulder"], 2] = keyframes(
+        t, [(1.3, 0.0), (1.8, 35.0), (2.3, 0.0)]
+    )
+    p.pelvis_pitch_deg[:] = keyframes(t, [(1.3, 0.0), (1.8, -10.0), (2.3, 0.0)])  # leans back
+    return p
+
+
+def _knee_raise(t: np.ndarray) -> Program:
+    """A quick knee raise on the left leg: the right thigh comes up to horizontal with the knee
+    flexed about 110 degrees in 0.35 s, holds 0.35 s, goes back down in 0.35 s."""
+    p = Program.rest(t.size)
+    p.weight[:] = keyframes(t, [(1.0, 0.0), (1.45, 1.0), (2.5, 1.0), (3.0, 0.0)])
+    up = (0.28, 0.0, 0.455)
+    p.swing_m[:, _RIGHT] = keyframes(
+        t, [(1.3, (0.0, 0.0, 0.0)), (1.65, up), (2.0, up), (2.35, (0.0, 0.0, 0.0))]
+    )
+    p.foot_follows_shank[:, _RIGHT] = keyframes(
+        t, [(1.3, 0.0), (1.65, 0.5), (2.0, 0.5), (2.3, 0.0)]
+    )
+    return p
+
+
+def _stamp(t: np.ndarray) -> Program:
+    """A quick stamp: weight over the left foot, the right foot up 25 cm in 0.3 s and stamped
+    down in 0.12 s (about 4 m/s at its fastest), weight back."""
+    p = Program.rest(t.size)
+    p.weight[:] = keyframes(t, [(1.0, 0.0), (1.4, 1.0), (1.9, 1.0), (2.4, 0.0)])
+    p.swing_m[:, _RIGHT] = keyframes(
+        t, [(1.3, (0.0, 0.0, 0.0)), (1.6, (0.05, 0.0, 0.25)), (1.72, (0.0, 0.0, 0.0))]
+    )
+    return p
+
+
 def _motion(name: str, duration_s: float, build: Callable[[np.ndarray], Program], text: str):
     return name, Motion(name, text, duration_s, build)
 
@@ -481,6 +532,21 @@ MOTIONS: dict[str, Motion] = dict(
             "kick", 8.1, _kick,
             "CoM over the left foot, lifts the right foot, winds up, kicks forward (ankle 45 cm "
             "ahead and 30 cm up), puts it down, shifts back",
+        ),
+        _motion(
+            "kick_fast", 4.4, _fast_kick,
+            "a person's kick on the left leg: knee chambered (125 degrees) in 0.3 s, the right "
+            "ankle at hip height 0.5 s after the lift, back and down 0.65 s later",
+        ),
+        _motion(
+            "knee_raise_fast", 4.0, _knee_raise,
+            "raises the right knee to hip height (knee flexed 110 degrees) in 0.35 s, holds "
+            "0.35 s, puts the foot down in 0.35 s",
+        ),
+        _motion(
+            "stamp", 3.4, _stamp,
+            "weight on the left foot, the right foot up 25 cm in 0.3 s and stamped down in "
+            "0.12 s, weight back",
         ),
     )
 )  # fmt: skip
