@@ -64,9 +64,10 @@ def test_zero_action_is_exactly_the_analytic_controller():
         steps += 1
         if terminated or truncated:
             break
-    assert truncated and not terminated  # the take ended; the robot stands
-    # One step per control tick over the take at 1.5x.
-    assert steps == pytest.approx(read_mvnx(SHORT_TAKE).duration_s / 1.5 / 0.02, abs=1)
+    assert truncated and not terminated  # the take and the settle time ended; the robot stands
+    assert info["settling"] and info["guard_events"] == 0
+    # One step per control tick over the take at 1.5x, then over the 1.5 s settle time.
+    assert steps == pytest.approx((read_mvnx(SHORT_TAKE).duration_s / 1.5 + 1.5) / 0.02, abs=1)
     analytic = run_episode(SHORT_TAKE, 1.5, info["sim_seed"])
     timing = ("step_ms_median", "step_ms_p99", "policy")
     assert {k: v for k, v in info["episode_metrics"].items() if k not in timing} == {
@@ -163,7 +164,8 @@ def test_info_carries_the_metrics_and_they_add_up_to_the_episode_record():
             assert name in info
         assert reward == pytest.approx(sum(info["reward_terms"].values()))
         assert set(info["reward_terms"]) == {"alive", "track", "balance", "action", "fall"}
-        hand.append(info["hand_error_mm"])
+        if not info["settling"]:  # the episode's errors are the take's alone
+            hand.append(info["hand_error_mm"])
         margin.append(info["zmp_margin_mm"])
         rewards.append(reward)
         if terminated or truncated:

@@ -12,10 +12,10 @@ import pytest
 from conftest import PROJECT_ROOT
 
 from nao_imitation_env.evaluation.episode import ClosedLoop, EpisodeConfig, run_episode
-from nao_imitation_env.human.mvnx import read_mvnx
-from nao_imitation_env.transport.mujoco_sim import Perturbations
 from nao_imitation_env.evaluation.report import EPISODE_FIELDS, check_episode, load_report
+from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.robot import NaoModel
+from nao_imitation_env.transport.mujoco_sim import Perturbations
 
 
 @pytest.fixture(scope="module")

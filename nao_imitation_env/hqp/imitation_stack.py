@@ -81,6 +81,7 @@ class ImitationStack:
     damping: DampingTask
     support: SupportPhase = "double"
     swing_weight: float = 1.0
+    single_orientation_weight: float = 1.0
     self_collision: Constraint | None = None
 
     def set_support(self, phase: SupportPhase) -> None:
@@ -97,7 +98,8 @@ class ImitationStack:
         self.right_foot_fixed.weight = 1.0 if right_fixed else 0.0
         self.left_foot_swing.weight = 0.0 if left_fixed else self.swing_weight
         self.right_foot_swing.weight = 0.0 if right_fixed else self.swing_weight
-        self.base_orientation_single.weight = 0.0 if phase == "double" else 1.0
+        single = 0.0 if phase == "double" else self.single_orientation_weight
+        self.base_orientation_single.weight = single
         self.support = phase
 
 

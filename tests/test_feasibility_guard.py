@@ -1,0 +1,146 @@
+"""Fast single-leg motion in closed loop: the feasibility guard keeps NAO up and says what it gave
+up; and the guard's own rules (bounded swing, put-down, reach cone) on their own."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import PROJECT_ROOT
+
+from nao_imitation_env.balance.support_polygon import SupportPolygon
+from nao_imitation_env.control.feasibility import FeasibilityConfig, SwingGuard
+from nao_imitation_env.evaluation.episode import ClosedLoop
+from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.robot import NaoModel
+
+DEMO = PROJECT_ROOT / "mocap" / "demo"
+
+
+@pytest.fixture(scope="module")
+def nao() -> NaoModel:
+    return NaoModel.load()
+
+
+def play(nao: NaoModel, stem: str, speed: float, seed: int = 0):
+    """Run the bundled take; return the loop and the per-tick soles (T, 2, 3) and foot forces."""
+    loop = ClosedLoop(read_mvnx(DEMO / f"{stem}.mvnx"), speed, seed, nao=nao)
+    loop.reset()
+    soles, forces = [], []
+    while not loop.done:
+        truth = loop.tick()
+        soles.append(truth.sole_world_m.copy())
+        forces.append(truth.foot_force_n.copy())
+    return loop, np.array(soles), np.array(forces)
+
+
+@pytest.mark.parametrize("stem", ["kick_fast", "knee_raise_fast"])
+def test_a_fast_single_leg_motion_is_done_as_far_as_it_is_feasible(nao, stem):
+    loop, soles, forces = play(nao, stem, 1.0)
+    record = loop.result(stem, "none")
+    assert not record["fell"], record["fall_reason"]
+    assert record["limit_violations"] == 0
+    # The left (stance) foot stays where it stood, within a centimetre and a half.
+    slip_mm = 1000 * np.linalg.norm(soles[:, 0, :2] - soles[0, 0, :2], axis=1).max()
+    assert slip_mm < 15.0
+    # The right foot follows the human up, as far as the guard lets it (the human's ankle goes
+    # to hip height; NAO's foot rises several centimetres), and comes back down on the floor.
+    assert soles[:, 1, 2].max() > 0.06
+    assert np.all(np.abs(soles[-1, :, 2]) < 0.005) and np.all(forces[-1] > 5.0)
+    # The guard acted and says so.
+    assert record["guard_events"] >= 1 and record["swing_limited_s"] > 0.1
+    assert record["foot_error_mm"] is not None
+
+
+def test_a_kick_twice_as_fast_as_a_person_ends_with_the_foot_down_and_the_robot_standing(nao):
+    loop, soles, forces = play(nao, "kick_fast", 2.0, seed=1)
+    record = loop.result("kick_fast", "none")
+    assert not record["fell"], record["fall_reason"]
+    assert record["limit_violations"] == 0
+    # Standing on both feet at the end of the settle time, both loaded, torso upright.
+    assert np.all(np.abs(soles[-1, :, 2]) < 0.005) and np.all(forces[-1] > 5.0)
+    assert math.degrees(loop.truth.torso_tilt_rad) < 15.0
+    assert record["guard_events"] >= 1 and record["swing_limited_s"] > 0.0
+
+
+def test_a_slow_single_leg_stance_is_left_alone(nao):
+    loop, _, _ = play(nao, "single_leg_stance_left", 1.0)
+    record = loop.result("single_leg_stance_left", "none")
+    assert not record["fell"]
+    assert record["guard_events"] == 0 and record["swing_limited_s"] == 0.0
+    assert record["foot_error_mm"] < 5.0
+
+
+# -- the guard's rules on their own ------------------------------------------------------------
+DT = 0.02
+
+
+def started_guard(config: FeasibilityConfig | None = None) -> SwingGuard:
+    guard = SwingGuard(config or FeasibilityConfig(), DT)
+    guard.begin(pin.SE3(np.eye(3), np.array([0.0, -0.05, 0.0])))
+    return guard
+
+
+def test_the_swing_target_moves_within_its_speed_and_acceleration_bounds():
+    cfg = FeasibilityConfig()
+    guard = started_guard(cfg)
+    far = np.array([0.1, -0.05, 0.15])  # where a person's foot already is
+    path = [guard.target(far, margin_m=0.05, tilt_excess_rad=0.0).copy() for _ in range(40)]
+    path = np.array([[0.0, -0.05, 0.0], *path])
+    speed = np.linalg.norm(np.diff(path, axis=0), axis=1) / DT
+    assert speed.max() <= cfg.swing_speed_m_s + 1e-9
+    assert np.abs(np.diff(speed)).max() / DT <= cfg.swing_accel_m_s2 + 1e-6
+    assert speed[0] < 0.2  # it starts at rest, not with a snap to the human's foot
+    np.testing.assert_allclose(path[-1], far, atol=2e-3)  # and gets there
+
+
+def test_the_swing_is_held_at_the_edge_and_put_down_beyond_it():
+    cfg = FeasibilityConfig()
+    guard = started_guard(cfg)
+    for _ in range(10):
+        guard.target(np.array([0.05, -0.05, 0.1]), margin_m=0.05, tilt_excess_rad=0.0)
+    up = guard.position_m.copy()
+    # At the stop margin the target slows to a halt.
+    for _ in range(20):
+        guard.target(np.array([0.1, -0.05, 0.2]), margin_m=cfg.stop_margin_m, tilt_excess_rad=0.0)
+    held = guard.position_m.copy()
+    guard.target(np.array([0.1, -0.05, 0.2]), margin_m=cfg.stop_margin_m, tilt_excess_rad=0.0)
+    assert np.linalg.norm(guard.position_m - held) < 1e-9 and guard.limited
+    assert held[2] > up[2]  # it had moved on while it could
+    # Beyond the down margin the foot goes back to where it lifted, and the guard says so.
+    for _ in range(60):
+        guard.target(np.array([0.1, -0.05, 0.2]), margin_m=-0.05, tilt_excess_rad=0.0)
+        guard.account(guard.limited)
+        if guard.is_down():
+            break
+    assert guard.putting_down and guard.is_down()
+    np.testing.assert_allclose(guard.position_m, [0.0, -0.05, 0.0], atol=3e-3)
+    assert guard.guard_events == 1 and guard.swing_limited_s > 0.0
+    # Once down it stays down until the capture point has been back inside for recover_s.
+    sole = SupportPolygon.from_foot("left", np.zeros(3), frame="world")
+    centre = sole.centroid_m
+    ticks = [guard.lift_allowed(sole, centre) for _ in range(round(cfg.recover_s / DT))]
+    assert not any(ticks[:-1]) and ticks[-1]
+
+
+def test_a_tilting_robot_puts_the_foot_down():
+    guard = started_guard()
+    guard.target(np.array([0.0, -0.05, 0.1]), margin_m=0.05, tilt_excess_rad=math.radians(12))
+    assert guard.putting_down
+
+
+def test_a_target_above_what_the_upright_leg_reaches_is_lowered_into_its_cone():
+    cfg = FeasibilityConfig()
+    guard = SwingGuard(cfg, DT)
+    hip = np.array([0.0, -0.05, 0.2])
+    kick = np.array([0.2, -0.05, 0.22])  # a person's kick: the foot above the hip
+    low = guard.reachable(kick, hip)
+    d = low - hip
+    assert math.atan2(math.hypot(d[0], d[1]), -d[2]) == pytest.approx(cfg.swing_elevation_max_rad)
+    assert np.linalg.norm(d) <= cfg.swing_reach_m + 1e-12 and d[0] > 0 and guard.lowered
+    # A target below the hip inside the cone is the human's, unchanged.
+    step = np.array([0.03, -0.05, 0.03])
+    np.testing.assert_allclose(guard.reachable(step, hip), step, atol=1e-12)
+    assert not guard.lowered
