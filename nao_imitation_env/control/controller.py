@@ -319,7 +319,6 @@ class Controller:
         self.solver.state.update(q)
         self.stack.base_height.set_target_from_state(self.solver.state)
         self.stack.base_orientation.set_target_from_state(self.solver.state)
-        self.stack.base_orientation_single.set_target_from_state(self.solver.state)
         self.stack.head_orientation.set_target_from_state(self.solver.state)
         self.stack.left_hand.set_target_from_state(self.solver.state)
         self.stack.right_hand.set_target_from_state(self.solver.state)
@@ -554,7 +553,7 @@ class Controller:
         stack.right_hand.set_target_position(pose.hands_world_m[1])
         stack.base_height.set_target_position(np.array([0.0, 0.0, pose.base_z_m]))
         stack.base_orientation.set_target_rotation(pose.base_rotation)
-        stack.base_orientation_single.set_target_rotation(pose.base_rotation)
+        stack.tilt_box.set_target_rotation(pose.base_rotation)
         stack.head_orientation.set_target_rotation(pose.head_rotation)
         stack.joints.set_target(pose.q_tracked_rad)
         if self.contact.phase != SupportPhase.DOUBLE:

@@ -51,6 +51,9 @@ from nao_imitation_env.transport.mujoco_sim import (
     SensorNoise,
 )
 
+#: Entries of :meth:`EpisodeMetrics.result` that follow the report's fields as diagnostics.
+_DIAGNOSTICS = ("ticks", "fall_reason", "stance_slip_mm")
+
 #: A residual policy: given the running loop (its last state, controller info, frame), the
 #: residual CoM offset (2,) m for the next step, or None for none.
 ResidualPolicy = Callable[["ClosedLoop"], "np.ndarray | None"]
@@ -267,8 +270,9 @@ class ClosedLoop:
             "speed": self.speed,
             "seed": self.seed,
             "policy": policy_name,
-            **{k: metrics[k] for k in metrics if k not in ("ticks", "fall_reason")},
+            **{k: metrics[k] for k in metrics if k not in _DIAGNOSTICS},
             "fall_reason": metrics["fall_reason"],
+            "stance_slip_mm": metrics["stance_slip_mm"],
             "control_rate_hz": self.config.control_rate_hz,
             "settle_s": self.config.settle_s,
             **self.controller.guard_report(),

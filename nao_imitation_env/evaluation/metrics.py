@@ -17,13 +17,17 @@ computes, over the ticks from the start of the take until the end or the fall:
   of the measured centre of pressure to the support polygon: the hull of the sole corners of the
   feet that carry at least FOOT_LOADED_N. Ticks with no loaded foot are left out.
 - ``step_ms_median``, ``step_ms_p99``: controller compute time per step, ms.
+- ``stance_slip_mm`` (a diagnostic after the report's fields): the largest horizontal distance a
+  foot's sole site moved while it carried at least FOOT_LOADED_N, from where it was when it
+  became loaded (a stance foot that slides or turns under the robot).
 - ``limit_violations``: commands sent outside a joint's position limits or moving faster than
   its velocity limit from the previous command (see :func:`command_within_limits`).
 
 Ticks after a fall are ignored: errors describe the tracking while the robot was up. Ticks of
 the settle time after the take (``settling=True``: the robot holds the take's last frame) count
-for ``fell``, ``limit_violations`` and ``zmp_margin_min_mm``, not for the tracking errors or the
-step times. Metrics with no data are None (``null`` in JSON), never a made-up number.
+for ``fell``, ``limit_violations``, ``zmp_margin_min_mm`` and ``stance_slip_mm``, not for the
+tracking errors or the step times. Metrics with no data are None (``null`` in JSON), never a
+made-up number.
 """
 
 from __future__ import annotations
@@ -142,6 +146,8 @@ class EpisodeMetrics:
         self._com_sum_m = 0.0
         self._com_n = 0
         self._zmp_min_m = math.inf
+        self._anchor_xy_m: list[np.ndarray | None] = [None, None]
+        self._slip_max_m = 0.0
         self._step_ms: list[float] = []
 
     def add(
@@ -216,6 +222,14 @@ class EpisodeMetrics:
         if polygon is not None and np.all(np.isfinite(truth.cop_world_m)):
             margin = float(polygon.signed_distance(truth.cop_world_m))
             self._zmp_min_m = min(self._zmp_min_m, margin)
+        for k in range(2):
+            if truth.foot_force_n[k] < FOOT_LOADED_N:
+                self._anchor_xy_m[k] = None
+            elif self._anchor_xy_m[k] is None:
+                self._anchor_xy_m[k] = truth.sole_world_m[k, :2].copy()
+            else:
+                slip = float(np.linalg.norm(truth.sole_world_m[k, :2] - self._anchor_xy_m[k]))
+                self._slip_max_m = max(self._slip_max_m, slip)
 
         if self.trace is not None:
             tr = self.trace
@@ -242,7 +256,8 @@ class EpisodeMetrics:
         return self.last_time_s - self.start_time_s
 
     def result(self) -> dict[str, Any]:
-        """The metrics (METRIC_NAMES) plus ``duration_s``, ``ticks`` and ``fall_reason``."""
+        """The metrics (METRIC_NAMES) plus ``duration_s``, ``ticks``, ``fall_reason`` and
+        ``stance_slip_mm``."""
         steps = np.asarray(self._step_ms, dtype=float)
         return {
             "fell": self.fell,
@@ -262,6 +277,7 @@ class EpisodeMetrics:
             "limit_violations": self.limit_violations,
             "ticks": self.ticks,
             "fall_reason": self.fall_reason,
+            "stance_slip_mm": 1000.0 * self._slip_max_m,
         }
 
 

@@ -6,9 +6,10 @@ Levels, highest first (names in quotes are the level names in diagnostics):
    coupling (NAO's LHipYawPitch = RHipYawPitch), the support feet fixed in 6-D.
 1. "balance": CoM xy inside the (shrunk) support polygon (inequality) and at the balance
    reference (equality); the optional self-collision constraint (inequality,
-   :mod:`~nao_imitation_env.hqp.self_collision`): level 0 takes only boxes and equalities.
-2. "feet_base": the swing foot pose (single support); base height; in single support also the
-   base orientation (``base_orientation_single``, the same target as level 4's).
+   :mod:`~nao_imitation_env.hqp.self_collision`): level 0 takes only boxes and equalities;
+   in single support the torso's tilt within ``tilt_max_rad`` of its target (inequality,
+   :mod:`~nao_imitation_env.hqp.tilt_box`).
+2. "feet_base": the swing foot pose (single support); base height.
 3. "hands_head": hand positions and head orientation.
 4. "joints": base orientation and joint tracking (legs weighted less).
 5. "regularisation": posture and damping.
@@ -24,10 +25,11 @@ Every task exists in every support phase, so the solver's dimensions never chang
 :meth:`ImitationStack.set_support` switches feet between "fixed" (level 0) and "swing"
 (level 2) by their weights (a zero-weight row neither constrains nor freezes anything).
 
-In single support the stance leg's six degrees of freedom carry the CoM (2), the base height
-(1) and the base orientation (3) exactly, so the orientation joins level 2 there: below the
-hands, a swinging leg's CoM shift was compensated by tipping the torso (30 to 45 degrees of
-planned roll and pitch in a fast kick), which no single foot balances.
+In single support the torso's tilt is bounded at level 1: with the orientation only at level
+4, below the hands, a swinging leg's CoM shift was compensated by tipping the torso (30 to 45
+degrees of planned roll and pitch in a fast kick), which no single foot balances. A box, not an
+equality: an upright torso pinned at level 2 with the CoM over the stance foot left the arms to
+carry the CoM (hand errors up to 5x on the slower kick).
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ from nao_imitation_env.hqp.joints import one_dof_joint_names
 from nao_imitation_env.hqp.level import Level
 from nao_imitation_env.hqp.posture_task import PostureTask
 from nao_imitation_env.hqp.task import Constraint
+from nao_imitation_env.hqp.tilt_box import TiltBoxConstraint
 
 SupportPhase = Literal["double", "left", "right"]
 
@@ -72,7 +75,7 @@ class ImitationStack:
     right_foot_swing: FrameTask
     base_height: FrameTask
     base_orientation: FrameTask
-    base_orientation_single: FrameTask
+    tilt_box: TiltBoxConstraint
     left_hand: FrameTask
     right_hand: FrameTask
     head_orientation: FrameTask
@@ -81,7 +84,7 @@ class ImitationStack:
     damping: DampingTask
     support: SupportPhase = "double"
     swing_weight: float = 1.0
-    single_orientation_weight: float = 1.0
+    tilt_box_in_single_support: bool = True
     self_collision: Constraint | None = None
 
     def set_support(self, phase: SupportPhase) -> None:
@@ -98,8 +101,7 @@ class ImitationStack:
         self.right_foot_fixed.weight = 1.0 if right_fixed else 0.0
         self.left_foot_swing.weight = 0.0 if left_fixed else self.swing_weight
         self.right_foot_swing.weight = 0.0 if right_fixed else self.swing_weight
-        single = 0.0 if phase == "double" else self.single_orientation_weight
-        self.base_orientation_single.weight = single
+        self.tilt_box.enabled = phase != "double" and self.tilt_box_in_single_support
         self.support = phase
 
 
@@ -127,6 +129,9 @@ def build_imitation_stack(
     feet_base_damping: float = 1e-2,
     limb_damping: float = 5e-2,
     self_collision: Constraint | None = None,
+    tilt_max_rad: float = 0.1,
+    yaw_max_rad: float = 0.05,
+    tilt_rate_max_rad_s: float = 1.0,
 ) -> ImitationStack:
     """Assemble the six levels of DESIGN.md on ``model`` (frame and joint names given).
 
@@ -156,6 +161,9 @@ def build_imitation_stack(
         self_collision: an inequality (e.g. a
             :class:`~nao_imitation_env.hqp.self_collision.SelfCollisionConstraint`) added to the
             balance level next to the CoM polygon.
+        tilt_max_rad: in single support the torso tilts at most this much about the world's
+            horizontal axes from its target orientation (level 1), at most ``yaw_max_rad``
+            about the vertical, and turns at most ``tilt_rate_max_rad_s`` fast.
     """
     pos_limit = JointPositionLimit(model, margin_rad=position_margin_rad)
     if velocity_limits_rad_s is None:
@@ -178,9 +186,7 @@ def build_imitation_stack(
     right_swing = FrameTask(model, right_foot, "pose", weight=0.0, name="right_foot_swing")
     base_height = FrameTask(model, base, "position", weight=[0.0, 0.0, 1.0], name="base_height")
     base_orient = FrameTask(model, base, "orientation", name="base_orientation")
-    base_orient_single = FrameTask(
-        model, base, "orientation", weight=0.0, name="base_orientation_single"
-    )
+    tilt_box = TiltBoxConstraint(model, base, tilt_max_rad, yaw_max_rad, tilt_rate_max_rad_s)
     l_hand = FrameTask(model, left_hand, "position", name="left_hand")
     r_hand = FrameTask(model, right_hand, "position", name="right_hand")
     head_orient = FrameTask(model, head, "orientation", name="head_orientation")
@@ -202,12 +208,13 @@ def build_imitation_stack(
         Level(
             "balance",
             tasks=[com],
-            constraints=[polygon] + ([self_collision] if self_collision is not None else []),
+            constraints=[polygon, tilt_box]
+            + ([self_collision] if self_collision is not None else []),
             damping=balance_damping,
         ),
         Level(
             "feet_base",
-            tasks=[left_swing, right_swing, base_height, base_orient_single],
+            tasks=[left_swing, right_swing, base_height],
             damping=feet_base_damping,
         ),
         Level("hands_head", tasks=[l_hand, r_hand, head_orient], damping=limb_damping),
@@ -227,7 +234,7 @@ def build_imitation_stack(
         right_foot_swing=right_swing,
         base_height=base_height,
         base_orientation=base_orient,
-        base_orientation_single=base_orient_single,
+        tilt_box=tilt_box,
         left_hand=l_hand,
         right_hand=r_hand,
         head_orientation=head_orient,

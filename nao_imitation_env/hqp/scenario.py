@@ -161,7 +161,7 @@ class ScriptedMotion:
         # over the stance foot and a posed swing foot leave NAO's legs (coupled HipYawPitch) no
         # freedom, and the arms would have to carry the CoM away from their targets.
         st.base_orientation.weight = 0.0 if stepping else 1.0
-        st.single_orientation_weight = 0.0 if stepping else 1.0
+        st.tilt_box_in_single_support = not stepping
         st.posture.set_target(setup.q0)
 
     def phase(self, t_s: float) -> tuple[SupportPhase, np.ndarray, float]:
