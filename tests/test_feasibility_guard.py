@@ -172,3 +172,16 @@ def test_the_orientation_box_bounds_the_torso_tilt_yaw_and_turning_rate(nao):
     _, lb, ub = box.compute(state, DT)
     assert lb[2] == pytest.approx(0.01 / DT) and ub[2] == pytest.approx(1.0)
     np.testing.assert_allclose([lb[:2], ub[:2]], [[-1.0, -1.0], [1.0, 1.0]], atol=1e-9)
+
+
+@pytest.mark.parametrize("command", ["run", "evaluate"])
+def test_a_negative_settle_time_is_refused_on_the_command_line(command, tmp_path):
+    import subprocess
+    import sys
+
+    args = [sys.executable, "-m", "nao_imitation_env.cli", command, str(DEMO / "stamp.mvnx")]
+    args += ["--settle", "-1"] + (["--out", str(tmp_path)] if command == "evaluate" else [])
+    result = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert result.returncode != 0
+    assert "--settle -1.0: must be a number of seconds >= 0" in result.stderr + result.stdout
+    assert "Traceback" not in result.stderr

@@ -131,3 +131,22 @@ def test_plots_are_written(standing_episode, tmp_path):
     )  # fmt: skip
     summary = imread(plot_summary(report, tmp_path / "summary.png"))
     assert summary.shape[1] > 800 and np.std(summary[..., :3]) > 0.05
+
+
+def test_the_report_records_the_settle_time_and_what_the_guard_gave_up(standing_episode, tmp_path):
+    guard = {"settle_s": 1.5, "swing_limited_s": 0.0, "guard_events": 0}
+    episodes = [episode(standing_episode, seed=s, **guard) for s in (0, 1, 2)]
+    episodes[1] |= {"take": "kick_fast", "swing_limited_s": 0.72, "guard_events": 2}
+    report = write_report(tmp_path, episodes)
+    saved = json.loads((tmp_path / "report.json").read_text())
+    assert saved["summary"]["settle_s"] == 1.5
+    (group,) = saved["summary"]["by_speed"]
+    assert group["swing_limited_s"] == pytest.approx(0.72) and group["guard_events"] == 2
+    assert [e["settle_s"] for e in saved["episodes"]] == [1.5] * 3
+    load_report(tmp_path / "report.json")  # still a valid report
+    text = (tmp_path / "report.md").read_text()
+    assert "holds its last frame for 1.5 s" in text
+    assert "## Feasibility guard" in text and "acted in 1 of 3 episodes" in text
+    guard_rows = [line for line in text.splitlines() if line.startswith("| kick_fast | 1x")]
+    assert guard_rows and any("| 0.72 | 2 |" in row for row in guard_rows)
+    assert report["summary"] == saved["summary"]
