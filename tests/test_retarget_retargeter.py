@@ -214,7 +214,9 @@ def test_targets_are_continuous_on_synthetic_takes(motion):
     targets = retarget_take(take)
     dt = np.diff(take.times)
     q = _stack(targets, "q_human_rad")
-    assert np.max(np.abs(np.diff(q, axis=0)) / dt[:, None]) < 10.0  # rad/s: no branch jumps
+    # rad/s: no branch jumps (a person's kicking or stamping knee turns at up to about 20).
+    fast = motion in ("kick_fast", "knee_raise_fast", "stamp")
+    assert np.max(np.abs(np.diff(q, axis=0)) / dt[:, None]) < (25.0 if fast else 10.0)
     # Hands seen from a sole that never lifts (a point fixed on the floor in every frame).
     fixed = 1 if any(t.support_phase == SupportPhase.RIGHT for t in targets) else 0
     soles = _stack(targets, "robot_soles_support_m")[:, fixed : fixed + 1]

@@ -10,7 +10,11 @@ Gymnasium environment and the real robot; it never knows which. Per tick, top to
    world, a floor frame fixed at :meth:`Controller.reset`). The support frame of the targets'
    phase places the targets in that world; the support polygon is built from the planned soles
    of the robot's *contact* phase, which follows the targets' phase only once the balance
-   filter's CoM and DCM are over the stance foot (a foot is never lifted before that).
+   filter's CoM and DCM are over the stance foot (a foot is never lifted before that) and the
+   feasibility guard (:mod:`~nao_imitation_env.control.feasibility`) lets it: the capture point
+   of the measured state is over the stance sole. In single support the guard gives the swing
+   foot's target (the human's, bounded in reach, speed and acceleration, held or put back down
+   as the measured capture point nears or leaves the stance sole).
 3. **Balance**: the CoM reference, plus the bounded learned residual and the measured
    centre-of-pressure feedback, goes through the LIPM balance filter, whose ZMP stays inside the
    shrunk polygon (:class:`~nao_imitation_env.balance.BalanceFilter`).

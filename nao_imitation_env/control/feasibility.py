@@ -17,8 +17,8 @@ distance of ``xi`` to the stance sole (positive inside).
 - *lower what the leg cannot reach upright*: the human's target ``p_h`` is first brought into
   the cone below the swing hip ``h`` (plan): with ``d = p_h - h``, its angle from the downward
   vertical is at most ``swing_elevation_max_rad`` and its length at most ``swing_reach_m``
-  (``d`` turned in its vertical plane and shortened). Beyond that the hierarchy reached a foot
-  at hip height by pitching the torso back 45 degrees, which no single foot balances;
+  (``d`` turned in its vertical plane and shortened): beyond it the hierarchy reaches the foot
+  by pitching the torso back, which no single foot balances;
 - *bound the swing*: the target follows the human's ``p_h`` as a rate-limited second-order
   system, ``v_des = clip_norm((p_h - p) / tau_s, s v_max)``, ``v <- v + clip_norm(v_des - v,
   a_max dt)``, ``p <- p + v dt``, with the feasibility factor ``s = clip((m - stop) / (free -

@@ -25,11 +25,10 @@ Every task exists in every support phase, so the solver's dimensions never chang
 :meth:`ImitationStack.set_support` switches feet between "fixed" (level 0) and "swing"
 (level 2) by their weights (a zero-weight row neither constrains nor freezes anything).
 
-In single support the torso's tilt is bounded at level 1: with the orientation only at level
-4, below the hands, a swinging leg's CoM shift was compensated by tipping the torso (30 to 45
-degrees of planned roll and pitch in a fast kick), which no single foot balances. A box, not an
-equality: an upright torso pinned at level 2 with the CoM over the stance foot left the arms to
-carry the CoM (hand errors up to 5x on the slower kick).
+In single support the torso's orientation is bounded at level 1: with the orientation only at
+level 4, below the hands, a swinging leg's CoM shift is compensated by tipping the torso, which
+no single foot balances. A box, not an equality: an upright torso pinned with the CoM over the
+stance foot leaves the arms to carry the CoM, away from their targets.
 """
 
 from __future__ import annotations

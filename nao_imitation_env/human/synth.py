@@ -664,7 +664,8 @@ def _leg_ik(hip: np.ndarray, ankle_target: np.ndarray, forward: np.ndarray):
 
     With ``d = |target - hip|`` (clamped to the leg length), the thigh makes the angle
     ``acos((l1^2 + d^2 - l2^2) / (2 l1 d))`` with the hip-ankle line, in the plane spanned by
-    that line and ``forward``. Segment z axes point from the distal to the proximal joint and
+    that line and ``forward`` (tilted towards the vertical where the line nearly is
+    ``forward``). Segment z axes point from the distal to the proximal joint and
     both share the knee axis as y, so the knee is a pure hinge.
     """
     l1, l2 = THIGH_M, SHANK_M
@@ -674,7 +675,12 @@ def _leg_ik(hip: np.ndarray, ankle_target: np.ndarray, forward: np.ndarray):
     dist = np.minimum(dist, l1 + l2)
     cos_a = np.clip((l1 * l1 + dist * dist - l2 * l2) / (2.0 * l1 * dist), -1.0, 1.0)
     sin_a = np.sqrt(1.0 - cos_a * cos_a)
-    bend = _unit(forward - np.sum(forward * u, 1, keepdims=True) * u)
+    bend = forward - np.sum(forward * u, 1, keepdims=True) * u
+    # A leg stretched out forward (a kick) leaves ``forward`` along the hip-ankle line: there
+    # the knee bends upwards instead, blended in as ``|bend|`` falls below 0.5.
+    up = np.array([0.0, 0.0, 1.0])
+    weight = np.clip((0.5 - np.linalg.norm(bend, axis=1, keepdims=True)) / 0.5, 0.0, 1.0)
+    bend = _unit(bend + weight * (up - np.sum(up * u, 1, keepdims=True) * u))
     knee = hip + l1 * (cos_a * u + sin_a * bend)
     ankle = knee + l2 * _unit(hip + dist * u - knee)
     r_thigh = _frame_from_z_and_forward(_unit(hip - knee), bend)
