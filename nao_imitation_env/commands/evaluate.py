@@ -28,6 +28,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rate", type=float, default=50.0, choices=(50.0, 100.0), metavar="HZ",
         help="control rate: 50 (as ALMotion, default) or 100 (as the DCM)",
     )  # fmt: skip
+    parser.add_argument(
+        "--settle", type=float, default=1.5, metavar="S",
+        help="seconds the robot holds each take's last frame after it; a fall then counts (1.5)",
+    )  # fmt: skip
     parser.add_argument("--out", required=True, metavar="DIR", help="folder for the report")
     parser.add_argument(
         "--jobs", type=int, default=0,
@@ -84,6 +88,7 @@ def main(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from nao_imitation_env.commands.run import check_settle
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.evaluation.episode import EpisodeConfig
     from nao_imitation_env.evaluation.job import EpisodeJob
@@ -92,6 +97,7 @@ def main(args: argparse.Namespace) -> int:
     from nao_imitation_env.evaluation.takes import resolve_takes
 
     speeds = parse_speeds(args.speeds)
+    check_settle(args.settle)
     if args.seeds < 1:
         raise NaoImitationError(f"--seeds {args.seeds}: must be at least 1")
     if args.jobs < 0:
@@ -102,7 +108,7 @@ def main(args: argparse.Namespace) -> int:
 
         load_policy(args.policy)  # fail here, once, with a clear message
     out = Path(args.out)
-    config = EpisodeConfig(control_rate_hz=args.rate)
+    config = EpisodeConfig(control_rate_hz=args.rate, settle_s=args.settle)
     jobs = [
         EpisodeJob(str(take), speed, seed, args.policy, config, plot=not args.no_plots)
         for take in takes
