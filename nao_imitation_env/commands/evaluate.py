@@ -18,6 +18,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--speeds", default="1.0,1.5,2.0", help="comma-separated playback speeds (0.5 to 3)"
     )
     parser.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per take and speed")
+    parser.add_argument(
+        "--world", default="nominal", choices=("nominal", "robot"),
+        help="nominal: the model exactly; robot: latency, servo, mass, friction and sensor "
+        "errors drawn per seed (see transport/robot_world.py)",
+    )  # fmt: skip
     parser.add_argument("--policy", default="none", help="'none' or an SB3 residual policy file")
     parser.add_argument(
         "--rate", type=float, default=50.0, choices=(50.0, 100.0), metavar="HZ",
@@ -54,12 +59,12 @@ def _init_worker() -> None:
     _NAO = NaoModel.load()
 
 
-def _run_job(job: tuple[str, float, int, str, str | None, float]) -> dict:
+def _run_job(job: tuple[str, float, int, str, str | None, float, str]) -> dict:
     """One episode; user-caused errors come back as an ``error`` record instead of raising."""
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.evaluation.episode import EpisodeConfig, run_episode
 
-    take, speed, seed, policy, plot, rate_hz = job
+    take, speed, seed, policy, plot, rate_hz, world = job
     try:
         return run_episode(
             take,
@@ -67,7 +72,7 @@ def _run_job(job: tuple[str, float, int, str, str | None, float]) -> dict:
             seed,
             None if policy == "none" else policy,
             nao=_NAO,
-            config=EpisodeConfig(control_rate_hz=rate_hz),
+            config=EpisodeConfig(control_rate_hz=rate_hz, world=world),
             plot_path=plot,
         )
     except NaoImitationError as exc:
@@ -106,6 +111,7 @@ def main(args: argparse.Namespace) -> int:
             args.policy,
             None if args.no_plots else str(out / episode_plot_name(take.stem, speed, seed)),
             args.rate,
+            args.world,
         )
         for take in takes
         for speed in speeds

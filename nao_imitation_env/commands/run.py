@@ -24,6 +24,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rate", type=float, default=50.0, choices=(50.0, 100.0), metavar="HZ",
         help="control rate: 50 (as ALMotion, default) or 100 (as the DCM)",
     )  # fmt: skip
+    parser.add_argument(
+        "--world", default="nominal", choices=("nominal", "robot"),
+        help="nominal: the model exactly; robot: latency, servo, mass, friction and sensor "
+        "errors drawn per seed (see transport/robot_world.py)",
+    )  # fmt: skip
     parser.add_argument("--policy", default="none", help="'none' or an SB3 residual policy file")
     parser.add_argument("--viewer", action="store_true", help="watch in MuJoCo's viewer (display)")
     parser.add_argument("--video", metavar="OUT.mp4", help="render the robot beside the human")
@@ -49,7 +54,8 @@ def format_record(r: dict) -> str:
     )
     return "\n".join(
         [
-            f"{r['take']} at {r['speed']:g}x, seed {r['seed']}, policy {r['policy']}: {verdict}",
+            f"{r['take']} at {r['speed']:g}x, seed {r['seed']}, policy {r['policy']}, "
+            f"world {r['world']}: {verdict}",
             f"  hand error         {mm('hand_error_mm')}",
             f"  swing foot error   {mm('foot_error_mm')}",
             f"  joint RMSE         {joint}",
@@ -93,7 +99,7 @@ def main(args: argparse.Namespace) -> int:
     policy = None if args.policy == "none" else args.policy
     hooks = _Hooks(video_path=args.video, viewer=args.viewer, pacer_cls=RealTimePacer)
     try:
-        config = EpisodeConfig(control_rate_hz=args.rate)
+        config = EpisodeConfig(control_rate_hz=args.rate, world=args.world)
         record = run_episode(take, args.speed, args.seed, policy, config=config, on_tick=hooks)
     finally:
         hooks.close()

@@ -83,19 +83,25 @@ not available): ``hand_error_mm``, ``foot_error_mm`` (swing foot, single support
 ``joint_rmse_deg``, ``com_error_mm``, ``zmp_margin_mm`` (the episode reports its minimum as
 ``zmp_margin_min_mm``); the episode so far:
 ``fell``, ``fall_time_s``, ``limit_violations``; and ``take`` (file stem), ``speed``,
-``sim_seed``, ``reward_terms``. At the last step also ``episode_metrics``: the episode's full
-``report.json`` record (``policy`` = ``"env"``), the same as ``run_episode`` gives; its
-``step_ms_median`` and ``step_ms_p99`` are compute times, the only values that are not
-deterministic. (Not
+``sim_seed``, ``world``, ``reward_terms``. At the last step also ``episode_metrics``: the
+episode's full ``report.json`` record (``policy`` = ``"env"``), the same as ``run_episode``
+gives; its ``step_ms_median`` and ``step_ms_p99`` are compute times, the only values that are
+not deterministic. (Not
 ``episode``: Gymnasium's and SB3's episode-statistics wrappers own that key.)
 
 ## Rendering
 ``render_mode="rgb_array"``: the robot beside a stick figure of the human reference (MuJoCo
 offscreen; set ``MUJOCO_GL=egl`` or ``osmesa`` without a display), 480 x 640 x 3 uint8.
 
+## Worlds
+``world="nominal"`` (default) simulates the model exactly; ``world="robot"`` the robot-like
+world of :mod:`nao_imitation_env.transport.robot_world` (command latency, servo gains and lag,
+hot joints, masses and CoMs, floor friction, IMU and FSR errors, backlash, pushes), drawn from
+the episode's simulator seed. ``info["world"]`` names it.
+
 ## Arguments
 ``gymnasium.make("NaoImitation-v0", takes=None, speed_range=(1.0, 2.0), episode_config=None,
-reward_weights=None, render_mode=None)``, see :class:`NaoImitationEnv`.
+reward_weights=None, render_mode=None, world=None)``, see :class:`NaoImitationEnv`.
 
 ## Version history
 - v0: first version.
@@ -103,6 +109,7 @@ reward_weights=None, render_mode=None)``, see :class:`NaoImitationEnv`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Sequence
@@ -167,6 +174,7 @@ class NaoImitationEnv(gym.Env):
         episode_config: simulation settings (perturbations, noise, control rate).
         reward_weights: overrides of DEFAULT_REWARD_WEIGHTS.
         render_mode: None or ``"rgb_array"``.
+        world: ``"nominal"`` or ``"robot"``; None keeps ``episode_config``'s (nominal by default).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
@@ -178,6 +186,7 @@ class NaoImitationEnv(gym.Env):
         episode_config: EpisodeConfig | None = None,
         reward_weights: dict[str, float] | None = None,
         render_mode: str | None = None,
+        world: str | None = None,
     ) -> None:
         lo, hi = (float(v) for v in speed_range)
         if not (MIN_SPEED <= lo <= hi <= MAX_SPEED):
@@ -189,6 +198,8 @@ class NaoImitationEnv(gym.Env):
             raise ValueError("no takes: bundled takes missing and none given")
         self.speed_range = (lo, hi)
         self.episode_config = episode_config or EpisodeConfig()
+        if world is not None:
+            self.episode_config = dataclasses.replace(self.episode_config, world=world)
         unknown = set(reward_weights or {}) - set(DEFAULT_REWARD_WEIGHTS)
         if unknown:
             raise ValueError(
@@ -358,5 +369,6 @@ class NaoImitationEnv(gym.Env):
             "take": self._take_path.stem,
             "speed": self.loop.speed,
             "sim_seed": self._sim_seed,
+            "world": self.episode_config.world,
             "reward_terms": terms,
         }

@@ -48,6 +48,7 @@ from nao_imitation_env.transport.mujoco_sim import (
     Perturbations,
     SensorNoise,
 )
+from nao_imitation_env.transport.robot_world import RobotWorldRanges, check_world
 
 #: A residual policy: given the running loop (its last state, controller info, frame), the
 #: residual CoM offset (2,) m for the next step, or None for none.
@@ -67,6 +68,8 @@ class EpisodeConfig:
             :meth:`Perturbations.evaluation`.
         noise: sensor noise; default :meth:`SensorNoise.small`.
         safety: the safety layer's margins and watchdog.
+        world: ``"nominal"`` (the model exactly) or ``"robot"`` (the robot-like world of
+            :mod:`nao_imitation_env.transport.robot_world`, drawn per seed).
     """
 
     control_rate_hz: float = 50.0
@@ -75,6 +78,10 @@ class EpisodeConfig:
     perturbations: Perturbations = field(default_factory=Perturbations.evaluation)
     noise: SensorNoise = field(default_factory=SensorNoise.small)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    world: str = "nominal"
+
+    def __post_init__(self) -> None:
+        check_world(self.world)
 
 
 def controller_frame_in_world(truth: GroundTruth) -> np.ndarray:
@@ -159,6 +166,7 @@ class ClosedLoop:
             seed=self.seed,
             perturbations=self.config.perturbations,
             noise=self.config.noise,
+            world=RobotWorldRanges() if self.config.world == "robot" else None,
         )
         self.controller = Controller(
             self.nao,
@@ -246,6 +254,7 @@ class ClosedLoop:
             "policy": policy_name,
             **{k: metrics[k] for k in metrics if k not in ("ticks", "fall_reason")},
             "fall_reason": metrics["fall_reason"],
+            "world": self.config.world,
             "control_rate_hz": self.config.control_rate_hz,
             "ticks": metrics["ticks"],
             "clamped_count": safety.clamped_count,

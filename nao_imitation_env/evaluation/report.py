@@ -3,7 +3,8 @@
 ``report.json`` is ``{"episodes": [...], "summary": {...}}``. Each episode carries EPISODE_FIELDS
 (take file stem, speed, seed, policy, then the DESIGN.md metrics; None/null where a metric had no
 data) and may carry diagnostics after them (``fall_reason``, ``ticks``, safety counters). The
-summary has the totals and, per playback speed (``by_speed``, ascending), the episode count,
+summary has the totals, the ``world`` the episodes ran in (``nominal``, ``robot``, or both
+joined by a comma) and, per playback speed (``by_speed``, ascending), the episode count,
 falls, ``fall_rate`` = falls / episodes, and the mean of each error metric over the episodes
 that have it (the minimum for ``zmp_margin_min_mm``, the maximum for ``step_ms_p99``, the sum
 for ``limit_violations``).
@@ -106,6 +107,7 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "limit_violations": overall["limit_violations"],
         "takes": sorted({e["take"] for e in episodes}),
         "policies": sorted({e["policy"] for e in episodes}),
+        "world": ",".join(sorted({e.get("world", "nominal") for e in episodes})),
         "by_speed": by_speed,
     }
 
@@ -171,7 +173,8 @@ def markdown(
         "# nao-imitation evaluation",
         "",
         f"{summary['episodes']} episodes: {len(summary['takes'])} takes "
-        f"({', '.join(summary['takes'])}), policy {', '.join(summary['policies'])}. "
+        f"({', '.join(summary['takes'])}), policy {', '.join(summary['policies'])}, "
+        f"world {summary.get('world', 'nominal')}. "
         f"Falls: {summary['falls']} (fall rate {_fmt(summary['fall_rate'], 2)}). "
         f"Limit violations: {summary['limit_violations']}.",
         "",

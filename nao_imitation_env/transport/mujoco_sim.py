@@ -15,6 +15,15 @@ only; it is not part of the Transport protocol.
 Seeds (``seed`` and ``reset(seed=...)``) randomise, per :class:`Perturbations`, the start pose
 (base position and heading, small joint offsets) and horizontal pushes on the torso, so runs
 with the same seed are identical and runs with different seeds differ.
+
+``world`` (a :class:`~nao_imitation_env.transport.robot_world.RobotWorldRanges`, None for the
+nominal world) makes the simulated NAO robot-like: every reset draws a
+:class:`~nao_imitation_env.transport.robot_world.RobotWorld` from its own stream of the seed
+(the start offsets and push times stay those of the nominal world) and applies it: servo gains,
+damping and torque limits, link masses and CoMs, floor friction edited in this transport's
+MuJoCo model; commands reaching the servos ``latency_s`` later (to the physics step) through the
+backlash play; IMU and FSR readings with their errors, noise and dropouts; pushes of the drawn
+force.
 """
 
 from __future__ import annotations
@@ -39,6 +48,7 @@ from nao_imitation_env.robot.constants import (
     SOLE_SITES,
 )
 from nao_imitation_env.robot.model import NaoModel
+from nao_imitation_env.transport.robot_world import RobotWorld, RobotWorldRanges, play
 
 #: Name of the floor geom in ``models/scene.xml``.
 FLOOR_GEOM = "floor"
@@ -212,6 +222,8 @@ class MujocoTransport:
         noise: sensor noise (default: none).
         joint_velocities: also report joint velocities in ``RobotState.dq_rad_s`` (NAO does not
             measure them; default False, like the robot).
+        world: the ranges of the robot-like world, or None for the nominal world (the model
+            exactly); see the module docstring.
 
     Loop::
 
@@ -230,6 +242,7 @@ class MujocoTransport:
         perturbations: Perturbations | None = None,
         noise: SensorNoise | None = None,
         joint_velocities: bool = False,
+        world: RobotWorldRanges | None = None,
     ) -> None:
         if nao is None:
             nao = NaoModel.load()
@@ -253,9 +266,30 @@ class MujocoTransport:
         self.noise = noise or SensorNoise()
         self.joint_velocities = bool(joint_velocities)
         self._rng = np.random.default_rng(seed)
+        self.world_ranges = world
+        #: The world drawn at the last reset (None in the nominal world).
+        self.world: RobotWorld | None = None
+        self._world_rng = self._world_stream(seed)
+        self._noise_rng: np.random.Generator | None = None
         self._closed = False
         self._index_model()
+        self._nominal = {
+            name: getattr(self.model, name).copy()
+            for name in (
+                "actuator_gainprm",
+                "actuator_biasprm",
+                "actuator_forcerange",
+                "dof_damping",
+                "body_mass",
+                "body_inertia",
+                "body_ipos",
+                "geom_friction",
+            )
+        }
         self._kp = self.model.actuator_gainprm[:, 0].copy()
+        self._pending: list[tuple[int, np.ndarray, float]] = []  # (due step, ctrl, stiffness)
+        self._step = 0
+        self._latency_steps = 0
         self._stiffness = 1.0
         self._push_end_s = -math.inf
         self._next_push_s = math.inf
@@ -312,16 +346,19 @@ class MujocoTransport:
         self._check_open()
         if seed is not None:
             self._rng = np.random.default_rng(seed)
+            self._world_rng = self._world_stream(seed)
         m, d = self.model, self.data
+        self._apply_world()
         key = _id(m, mujoco.mjtObj.mjOBJ_KEY, qpos_keyframe)
         mujoco.mj_resetDataKeyframe(m, d, key)
         self._apply_start_offsets()
         joints = d.qpos[self._qpos_idx]
         d.ctrl[:] = joints[self._ctrl_idx]
         self.set_stiffness(1.0)
-        p = self.perturbations
+        self._pending.clear()
+        self._step = 0
         self._push_end_s = -math.inf
-        self._next_push_s = self._draw_push_interval() if p.push_force_n > 0.0 else math.inf
+        self._next_push_s = self._draw_push_interval() if self._push_force_n > 0.0 else math.inf
         d.xfrc_applied[:] = 0.0
         self._stale = True
         return self.read_state()
@@ -348,11 +385,14 @@ class MujocoTransport:
             if n.fsr_n:
                 fsr_l = np.maximum(fsr_l + rng.normal(0.0, n.fsr_n, 4), 0.0)
                 fsr_r = np.maximum(fsr_r + rng.normal(0.0, n.fsr_n, 4), 0.0)
+        quat = s[self._quat].copy()
+        if self.world is not None:
+            quat, gyro, accel, fsr_l, fsr_r = self._robot_readings(quat, gyro, accel, fsr_l, fsr_r)
         dq = self.data.qvel[self._qvel_idx] if self.joint_velocities else None
         return RobotState(
             time_s=float(self.data.time),
             q_rad=q,
-            torso_quat_wxyz=s[self._quat].copy(),
+            torso_quat_wxyz=quat,
             gyro_torso_rad_s=gyro,
             accel_torso_m_s2=accel,
             fsr_left_n=fsr_l,
@@ -377,16 +417,35 @@ class MujocoTransport:
         stiffness = float(command.stiffness)
         if not (0.0 <= stiffness <= 1.0):
             raise SimCommandError(f"stiffness must be in [0, 1], got {command.stiffness}")
-        if stiffness != self._stiffness:
-            self.set_stiffness(stiffness)
-        self.data.ctrl[:] = q[self._ctrl_idx]
+        ctrl = q[self._ctrl_idx]
+        if self.world is None:
+            if stiffness != self._stiffness:
+                self.set_stiffness(stiffness)
+            self.data.ctrl[:] = ctrl
+        else:
+            self._pending.append((self._step + self._latency_steps, ctrl, stiffness))
 
     def wait_next_tick(self) -> float:
-        """Advance the physics by one control period (``substeps`` steps); return the new time."""
+        """Advance the physics by one control period (``substeps`` steps); return the new time.
+
+        In the robot-like world, commands whose latency ends within the period reach the servos
+        at their physics step."""
         self._check_open()
-        d = self.data
+        m, d = self.model, self.data
         self._update_push()
-        mujoco.mj_step(self.model, d, nstep=self.substeps)
+        end = self._step + self.substeps
+        pending = self._pending
+        while pending and pending[0][0] < end:
+            due, ctrl, stiffness = pending.pop(0)
+            if due > self._step:
+                mujoco.mj_step(m, d, nstep=due - self._step)
+                self._step = due
+            if stiffness != self._stiffness:
+                self.set_stiffness(stiffness)
+            d.ctrl[:] = play(d.ctrl, ctrl, self.world.backlash_rad)
+        if end > self._step:
+            mujoco.mj_step(m, d, nstep=end - self._step)
+        self._step = end
         self._stale = True
         return float(d.time)
 
@@ -489,6 +548,54 @@ class MujocoTransport:
             mujoco.mj_forward(self.model, self.data)
             self._stale = False
 
+    @staticmethod
+    def _world_stream(seed: int | None) -> np.random.Generator:
+        # Its own stream of the seed: the nominal world's draws (start offsets, push times,
+        # sensor noise) stay the same in the robot-like world.
+        return np.random.default_rng(None if seed is None else [int(seed), 0x0B07])
+
+    @property
+    def _push_force_n(self) -> float:
+        if self.world is not None:
+            return self.world.push_force_n
+        return self.perturbations.push_force_n
+
+    def _apply_world(self) -> None:
+        """Restore the nominal model; in the robot-like world draw a RobotWorld and apply it."""
+        if self.world_ranges is None:
+            return  # the model as compiled (nothing else edits it but set_stiffness)
+        m = self.model
+        for name, value in self._nominal.items():
+            getattr(m, name)[:] = value
+        w = RobotWorld.draw(self._world_rng, m.nu, m.nbody, self.world_ranges)
+        self.world = w
+        self._noise_rng = np.random.default_rng(self._world_rng.integers(2**63))
+        self._latency_steps = round(w.latency_s / float(m.opt.timestep))
+        self._kp = self._nominal["actuator_gainprm"][:, 0] * w.stiffness_scale
+        m.actuator_biasprm[:, 2] = self._nominal["actuator_biasprm"][:, 2] * w.lag_scale
+        dofs = m.jnt_dofadr[m.actuator_trnid[:, 0]]
+        m.dof_damping[dofs] = self._nominal["dof_damping"][dofs] * w.lag_scale
+        m.actuator_forcerange[:] = self._nominal["actuator_forcerange"] * w.torque_scale[:, None]
+        m.body_mass[:] = self._nominal["body_mass"] * w.mass_scale
+        m.body_inertia[:] = self._nominal["body_inertia"] * w.mass_scale[:, None]
+        m.body_ipos[:] = self._nominal["body_ipos"] + w.com_offset_m
+        for geom in (self._floor_geom, *self._sole_geoms):
+            m.geom_friction[geom, 0] = w.friction
+        mujoco.mj_setConst(m, self.data)
+
+    def _robot_readings(self, quat, gyro, accel, fsr_l, fsr_r):
+        """IMU and FSR readings with the drawn errors, noise and dropouts of the world."""
+        w, rng = self.world, self._noise_rng
+        biased = np.empty(4)
+        mujoco.mju_mulQuat(biased, w.tilt_quat_wxyz(), quat)
+        gyro = w.gyro_scale * gyro + w.gyro_bias_rad_s + rng.normal(0.0, w.gyro_noise_rad_s, 3)
+        accel = w.accel_scale * accel + rng.normal(0.0, w.accel_noise_m_s2, 3)
+        fsr = np.concatenate([fsr_l, fsr_r])
+        fsr = w.fsr_gain * fsr + w.fsr_offset_n + rng.normal(0.0, w.fsr_noise_n, 8)
+        fsr = np.maximum(fsr, 0.0)
+        fsr[rng.random(8) < w.fsr_dropout] = 0.0
+        return biased, gyro, accel, fsr[:4], fsr[4:]
+
     def _apply_start_offsets(self) -> None:
         p, m, d, rng = self.perturbations, self.model, self.data, self._rng
         if p.base_xy_m > 0.0:
@@ -526,7 +633,8 @@ class MujocoTransport:
 
     def _update_push(self) -> None:
         p = self.perturbations
-        if p.push_force_n <= 0.0:
+        force_n = self._push_force_n
+        if force_n <= 0.0:
             return
         t = float(self.data.time) + 1e-9
         xfrc = self.data.xfrc_applied[self._torso_body]
@@ -536,8 +644,8 @@ class MujocoTransport:
             self._next_push_s = self._draw_push_interval()
         if t >= self._next_push_s:
             angle = self._rng.uniform(-math.pi, math.pi)
-            xfrc[0] = p.push_force_n * math.cos(angle)
-            xfrc[1] = p.push_force_n * math.sin(angle)
+            xfrc[0] = force_n * math.cos(angle)
+            xfrc[1] = force_n * math.sin(angle)
             xfrc[2] = 0.0
             self._push_end_s = float(self.data.time) + p.push_duration_s
             self._next_push_s = math.inf

@@ -1,0 +1,220 @@
+"""The robot-like world: what a real NAO does that the exact model does not, drawn per seed.
+
+A :class:`RobotWorld` holds one draw of the deviations of a real robot from the model
+(:meth:`RobotWorld.draw` from a :class:`RobotWorldRanges` and a generator);
+:class:`~nao_imitation_env.transport.mujoco_sim.MujocoTransport` applies it to its own copy of
+the MuJoCo model and to its command and sensor paths. The controller keeps the nominal model:
+the gap between the two is what a robot is.
+
+Ranges and where they come from (``reference/NAO_MODEL.md`` for the published figures):
+
+===========================  ==================  ==================================================
+effect                       range (uniform)     source
+===========================  ==================  ==================================================
+command latency              20 to 40 ms         ALMotion's 20 ms cycle plus one or two 10 ms DCM
+                             (1 to 2 ticks at    cycles (commands must reach the DCM more than one
+                             50 Hz)              cycle ahead); a measured figure was not found
+servo stiffness (kp)         x0.7 to x1.3        assumed (the issue's range): gains not published
+servo lag (kv, damping)      x0.7 to x1.3        assumed, as stiffness
+hot joint                    p = 0.2 per joint;  Aldebaran: HOT starts reducing stiffness,
+                             kp and torque limit VERY_HOT by over 30 %; thresholds unpublished
+                             x0.6 to x0.9
+link mass (and inertia)      x0.95 to x1.05      assumed ("a few per cent"): B-Human calibrate
+                                                 their V5s' masses because they differ
+link CoM offset              +-3 mm per axis     assumed ("a few mm")
+floor friction               0.4 to 1.0          not published; 0.7 to 1.0 suggested for carpet,
+                                                 assumed down to 0.4 for a hard, smooth floor
+IMU attitude bias            +-1 deg roll/pitch  the attitude integrates the gyro and drifts;
+                                                 size assumed
+gyro scale, bias, noise      +-5 %, +-0.5 deg/s, V3/V4 spec: gyro about 5 %; bias and noise
+                             0.003 rad/s         assumed
+accelerometer scale, noise   +-1 %, 0.02 m/s^2   V3/V4 spec: about 1 %; noise assumed
+FSR gain per sensor          x0.7 to x1.3        Aldebaran: the total weight is not accurate enough
+FSR offset per sensor        +-1 N               to be meaningful; published comparisons find the
+FSR noise                    0.5 N               factory FSRs' CoP much less precise than force
+FSR dropout                  p = 0 to 0.02 per   shoes; sizes assumed. A dropped-out sensor
+                             sensor and tick     reads 0 N for that tick
+encoder backlash             0 to 0.5 deg per    not published (assumed): the joint target passes
+                             joint               through a play of that width (the motor turns
+                                                 through the gear's dead band before the joint
+                                                 moves)
+pushes                       2 to 6 N on the     assumed (cables, a hand, a bump): 4 to 12 % of
+                             torso, 0.1 s, every the robot's weight
+                             2 to 4 s
+===========================  ==================  ==================================================
+
+Everything is deterministic under the seed: the drawn parameters come from one generator, the
+per-tick noise and dropouts from another, both derived from the transport's seed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from nao_imitation_env.errors import NaoImitationError
+
+#: The worlds ``--world`` names.
+WORLDS: tuple[str, ...] = ("nominal", "robot")
+
+
+class UnknownWorldError(NaoImitationError, ValueError):
+    """A world name other than those in WORLDS."""
+
+
+def check_world(name: str) -> str:
+    """``name`` if it is one of WORLDS, else :class:`UnknownWorldError`."""
+    if name not in WORLDS:
+        raise UnknownWorldError(f"world {name!r}: expected one of {', '.join(WORLDS)}")
+    return name
+
+
+@dataclass(frozen=True)
+class RobotWorldRanges:
+    """The ranges a :class:`RobotWorld` is drawn from (see the module docstring's table).
+
+    ``(lo, hi)`` pairs are uniform ranges; probabilities are per joint (hot) or per sensor and
+    tick (FSR dropout); noise figures are standard deviations.
+    """
+
+    latency_s: tuple[float, float] = (0.020, 0.040)
+    stiffness_scale: tuple[float, float] = (0.7, 1.3)
+    lag_scale: tuple[float, float] = (0.7, 1.3)
+    hot_probability: float = 0.2
+    hot_scale: tuple[float, float] = (0.6, 0.9)
+    mass_scale: tuple[float, float] = (0.95, 1.05)
+    com_offset_m: float = 0.003
+    friction: tuple[float, float] = (0.4, 1.0)
+    imu_tilt_bias_rad: float = math.radians(1.0)
+    gyro_scale: float = 0.05
+    gyro_bias_rad_s: float = math.radians(0.5)
+    gyro_noise_rad_s: float = 0.003
+    accel_scale: float = 0.01
+    accel_noise_m_s2: float = 0.02
+    fsr_gain: tuple[float, float] = (0.7, 1.3)
+    fsr_offset_n: float = 1.0
+    fsr_noise_n: float = 0.5
+    fsr_dropout: tuple[float, float] = (0.0, 0.02)
+    backlash_rad: tuple[float, float] = (0.0, math.radians(0.5))
+    push_force_n: tuple[float, float] = (2.0, 6.0)
+
+
+@dataclass(frozen=True)
+class RobotWorld:
+    """One draw of a robot's deviations from the model.
+
+    Attributes:
+        latency_s: delay from :meth:`send` to the servos taking the command, s.
+        stiffness_scale: (nu,) factor on each actuator's kp (hot joints included).
+        lag_scale: (nu,) factor on each actuator's kv and its joint's damping.
+        torque_scale: (nu,) factor on each actuator's force range (hot joints < 1).
+        hot: (nu,) which actuators are hot.
+        mass_scale: (nbody,) factor on each body's mass and inertia (world body 1).
+        com_offset_m: (nbody, 3) offset of each body's CoM in its frame, m (world body 0).
+        friction: sliding friction coefficient of the floor against the soles.
+        imu_tilt_bias_rad: (2,) roll, pitch error of the IMU attitude, rad.
+        gyro_scale, gyro_bias_rad_s: (3,) factor and offset of the gyro.
+        accel_scale: (3,) factor of the accelerometer.
+        fsr_gain, fsr_offset_n: (8,) per FSR (left four, then right four).
+        fsr_dropout: probability that an FSR reads 0 at a tick.
+        backlash_rad: (nu,) play width in each actuator's target, rad.
+        push_force_n: magnitude of the pushes on the torso, N.
+        gyro_noise_rad_s, accel_noise_m_s2, fsr_noise_n: per-tick noise (standard deviations).
+    """
+
+    latency_s: float
+    stiffness_scale: np.ndarray
+    lag_scale: np.ndarray
+    torque_scale: np.ndarray
+    hot: np.ndarray
+    mass_scale: np.ndarray
+    com_offset_m: np.ndarray
+    friction: float
+    imu_tilt_bias_rad: np.ndarray
+    gyro_scale: np.ndarray
+    gyro_bias_rad_s: np.ndarray
+    accel_scale: np.ndarray
+    fsr_gain: np.ndarray
+    fsr_offset_n: np.ndarray
+    fsr_dropout: float
+    backlash_rad: np.ndarray
+    push_force_n: float
+    gyro_noise_rad_s: float
+    accel_noise_m_s2: float
+    fsr_noise_n: float
+
+    @classmethod
+    def draw(
+        cls, rng: np.random.Generator, n_actuators: int, n_bodies: int, ranges: RobotWorldRanges
+    ) -> RobotWorld:
+        """Draw every parameter from ``ranges`` with ``rng`` (always in the same order)."""
+        r = ranges
+
+        def uni(bounds: tuple[float, float], size=None):
+            return rng.uniform(bounds[0], bounds[1], size)
+
+        def sym(half: float, size=None):
+            return rng.uniform(-half, half, size)
+
+        latency = float(uni(r.latency_s))
+        stiffness = uni(r.stiffness_scale, n_actuators)
+        lag = uni(r.lag_scale, n_actuators)
+        hot = rng.random(n_actuators) < r.hot_probability
+        hot_scale = np.where(hot, uni(r.hot_scale, n_actuators), 1.0)
+        mass = uni(r.mass_scale, n_bodies)
+        mass[0] = 1.0
+        com = sym(r.com_offset_m, (n_bodies, 3))
+        com[0] = 0.0
+        return cls(
+            latency_s=latency,
+            stiffness_scale=stiffness * hot_scale,
+            lag_scale=lag,
+            torque_scale=hot_scale,
+            hot=hot,
+            mass_scale=mass,
+            com_offset_m=com,
+            friction=float(uni(r.friction)),
+            imu_tilt_bias_rad=sym(r.imu_tilt_bias_rad, 2),
+            gyro_scale=1.0 + sym(r.gyro_scale, 3),
+            gyro_bias_rad_s=sym(r.gyro_bias_rad_s, 3),
+            accel_scale=1.0 + sym(r.accel_scale, 3),
+            fsr_gain=uni(r.fsr_gain, 8),
+            fsr_offset_n=sym(r.fsr_offset_n, 8),
+            fsr_dropout=float(uni(r.fsr_dropout)),
+            backlash_rad=uni(r.backlash_rad, n_actuators),
+            push_force_n=float(uni(r.push_force_n)),
+            gyro_noise_rad_s=r.gyro_noise_rad_s,
+            accel_noise_m_s2=r.accel_noise_m_s2,
+            fsr_noise_n=r.fsr_noise_n,
+        )
+
+    def tilt_quat_wxyz(self) -> np.ndarray:
+        """The attitude error as a rotation (roll about x, then pitch about y), wxyz."""
+        roll, pitch = (float(v) for v in self.imu_tilt_bias_rad)
+        cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+        cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+        # q_pitch * q_roll
+        return np.array([cp * cr, cp * sr, sp * cr, -sp * sr])
+
+    def summary(self) -> dict:
+        """The drawn scalars, for a report or a log line."""
+        return {
+            "latency_ms": round(1000.0 * self.latency_s, 2),
+            "stiffness_scale_range": [
+                round(float(self.stiffness_scale.min()), 3),
+                round(float(self.stiffness_scale.max()), 3),
+            ],
+            "hot_joints": int(self.hot.sum()),
+            "friction": round(self.friction, 3),
+            "fsr_dropout": round(self.fsr_dropout, 4),
+            "push_force_n": round(self.push_force_n, 2),
+        }
+
+
+def play(previous_rad: np.ndarray, target_rad: np.ndarray, width_rad: np.ndarray) -> np.ndarray:
+    """The play (backlash) operator: the output moves only when the input leaves the band of
+    ``width`` centred on it, then trails the input by half the width."""
+    half = 0.5 * width_rad
+    return np.clip(previous_rad, target_rad - half, target_rad + half)
