@@ -9,6 +9,10 @@ kinematic robot (``nao-imitate retarget``'s loop) ``--repeats`` times. Printed: 
 the whole :meth:`Controller.step` and of its HQP solve (the strict hierarchy on the real NAO
 stack, self-collision rows included), and, as the baseline measured in the same run, one
 weighted QP over the same tasks and constraints (``hqp.WeightedQP``) at the same configurations.
+Then the residual policy's compute per tick on the same ticks: the observation
+(:class:`~nao_imitation_env.policy.observation.Observer` with the take's CoM preview) and the
+numpy forward pass of a ``policy.npz`` (``--policy``, default a 64-64 tanh MLP of the shipped
+policies' shape with random weights: its time does not depend on the weights).
 """
 
 from __future__ import annotations
@@ -25,7 +29,28 @@ from nao_imitation_env.evaluation.takes import DEFAULT_TAKE
 from nao_imitation_env.hqp import WeightedQP
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.human.source import TakeSource
+from nao_imitation_env.policy.mlp import MlpPolicy
+from nao_imitation_env.policy.observation import OBS_SIZE, OBSERVATION_LAYOUT, ComPreview, Observer
 from nao_imitation_env.robot.model import NaoModel
+
+
+def random_mlp(hidden: tuple[int, ...] = (64, 64), seed: int = 0) -> MlpPolicy:
+    """A policy.npz-shaped MLP with random weights (tanh, clipped mean)."""
+    rng = np.random.default_rng(seed)
+    sizes = (OBS_SIZE, *hidden, 2)
+    arrays = {
+        "layout": np.array(OBSERVATION_LAYOUT),
+        "activation": np.array("tanh"),
+        "squash": np.array("clip"),
+        "obs_mean": np.zeros(OBS_SIZE),
+        "obs_std": np.ones(OBS_SIZE),
+        "obs_clip": np.array(np.inf),
+        "action_scale": np.full(2, 0.02),
+    }
+    for k, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        arrays[f"w{k}"] = rng.normal(0.0, 1.0 / np.sqrt(n_in), (n_out, n_in))
+        arrays[f"b{k}"] = np.zeros(n_out)
+    return MlpPolicy(arrays, "random 64-64")
 
 
 def stats(label: str, seconds: list[float], base: float | None = None) -> float:
@@ -40,10 +65,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("take", nargs="?", type=Path, default=DEFAULT_TAKE)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--policy", type=Path, default=None, help="a policy.npz to time")
     args = parser.parse_args()
+    mlp = MlpPolicy.load(args.policy) if args.policy else random_mlp()
     nao = NaoModel.load()
     take = read_mvnx(args.take)
-    step, hqp, weighted = [], [], []
+    step, hqp, weighted, observe, forward = [], [], [], [], []
+    preview = ComPreview(take)
     for _ in range(args.repeats):
         controller = Controller(nao)
         baseline = WeightedQP(nao.pin_model, controller.stack.levels, controller.dt_s)
@@ -51,23 +79,37 @@ def main() -> None:
         controller.reset(robot.state(nao.stand_q(), 0.0))
         q = controller.q_plan
         source = TakeSource(take)
+        observer = Observer(controller.dt_s)
         t = 0.0
         while not source.finished(t):
             q_before = q
+            state = robot.state(q, t)
             t0 = time.perf_counter()
-            controller.step(source.latest(t), robot.state(q, t))
+            controller.step(source.latest(t), state)
             step.append(time.perf_counter() - t0)
             info = controller.last
             hqp.append(info.hqp.solve_time_s)
             t0 = time.perf_counter()
             baseline.solve(q_before)
             weighted.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            obs = observer.observe(state, info, 1.0, preview.at(source.take_time(t)))
+            t1 = time.perf_counter()
+            mlp.residual_com_m(obs)
+            t2 = time.perf_counter()
+            observe.append(t1 - t0)
+            forward.append(t2 - t1)
             q = info.q_plan
             t += controller.dt_s
     print(f"{args.take.name}: {len(step)} ticks at 50 Hz ({args.repeats} repeats)")
     base = stats("one weighted QP, same tasks (baseline)", weighted)
     stats("strict hierarchy (HierarchicalQP)", hqp, base)
     stats("whole Controller.step", step, base)
+    print(f"residual policy ({mlp.name}), per tick:")
+    stats("observation (Observer + CoM preview)", observe)
+    stats("numpy forward pass (policy.npz)", forward)
+    total = np.asarray(observe) + np.asarray(forward)
+    stats("policy total", list(total))
 
 
 if __name__ == "__main__":

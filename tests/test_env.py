@@ -15,9 +15,9 @@ from conftest import PROJECT_ROOT
 from gymnasium.utils.env_checker import check_env
 
 import nao_imitation_env.envs  # noqa: F401  (registers NaoImitation-v0)
-from nao_imitation_env.envs.observation import OBS_SIZE
 from nao_imitation_env.evaluation.episode import EpisodeConfig, run_episode
 from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.policy.observation import OBS_SIZE
 from nao_imitation_env.transport.mujoco_sim import Perturbations
 
 SHORT_TAKE = PROJECT_ROOT / "mocap" / "demo" / "weight_shift_left.mvnx"

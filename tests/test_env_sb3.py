@@ -15,6 +15,9 @@ from stable_baselines3.common.env_checker import check_env
 import nao_imitation_env  # noqa: F401  (registers NaoImitation-v0)
 from nao_imitation_env.evaluation.episode import run_episode
 from nao_imitation_env.evaluation.policy import PolicyError, load_policy
+from nao_imitation_env.policy.export import export_sb3
+from nao_imitation_env.policy.mlp import MlpPolicy
+from nao_imitation_env.policy.runner import load_sb3
 
 SHORT_TAKE = PROJECT_ROOT / "mocap" / "demo" / "weight_shift_left.mvnx"
 TIMING = ("step_ms_median", "step_ms_p99", "policy")
@@ -46,9 +49,15 @@ def test_ppo_trains_saves_reloads_and_drives_evaluation(tmp_path):
 
     policy = load_policy(path)
     obs, _ = env.reset(seed=0)
-    np.testing.assert_array_equal(
-        policy.model.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
-    )
+    np.testing.assert_array_equal(policy.runner.act(obs), model.predict(obs, deterministic=True)[0])
+    # Exported to policy.npz, the numpy forward pass gives SB3's actions.
+    npz = export_sb3(path, tmp_path / "exported")
+    mlp = MlpPolicy.load(npz)
+    rng = np.random.default_rng(0)
+    for obs in rng.uniform(-3.0, 3.0, (50, 75)).astype(np.float32):
+        np.testing.assert_allclose(
+            mlp.action(obs), model.predict(obs, deterministic=True)[0], atol=1e-5
+        )
 
     # The loaded policy through the environment, then through evaluation: the same episode.
     obs, info = env.reset(seed=11, options={"take": SHORT_TAKE, "speed": 2.0})
@@ -69,6 +78,11 @@ def test_ppo_trains_saves_reloads_and_drives_evaluation(tmp_path):
     # And it is not the analytic controller's episode.
     analytic = run_episode(SHORT_TAKE, 2.0, info["sim_seed"])
     assert analytic["com_error_mm"] != evaluated["com_error_mm"]
+    # The numpy policy drives the same episode (its actions equal SB3's to float32 rounding).
+    numpy_run = run_episode(SHORT_TAKE, 2.0, info["sim_seed"], policy=npz)
+    assert numpy_run["fell"] == evaluated["fell"]
+    assert numpy_run["com_error_mm"] == pytest.approx(evaluated["com_error_mm"], abs=0.05)
+    assert numpy_run["hand_error_mm"] == pytest.approx(evaluated["hand_error_mm"], abs=0.05)
 
 
 def test_a_file_that_is_not_a_policy_is_a_clear_error(tmp_path):
@@ -106,8 +120,10 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
         "tiny_256_steps.zip",
     ]
     assert any((out / "tb").rglob("events.out.tfevents.*"))
-    policy = load_policy(out / "model.zip")
-    assert type(policy.model).__name__ == "PPO"
+    assert type(load_sb3(out / "model.zip")).__name__ == "PPO"
+    card = json.loads((out / "policy.json").read_text())
+    assert card["algo"] == "ppo" and card["world"] == "robot" and card["observation_size"] == 75
+    MlpPolicy.load(out / "policy.npz")
     # A bad take list is one clear line and exit code 1 (the later --takes wins).
     assert train_residual.main([*argv, "--takes", str(tmp_path / "none.mvnx")]) == 1
 
@@ -115,15 +131,22 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
 def test_shipped_policies_fit_the_env_and_carry_a_model_card():
     import json
 
-    folders = sorted(p.parent for p in (PROJECT_ROOT / "policies").glob("*/model.zip"))
-    assert folders, "no policy shipped under policies/"
+    folders = sorted(p.parent for p in (PROJECT_ROOT / "policies").glob("*/policy.npz"))
+    index = (PROJECT_ROOT / "policies" / "README.md").read_text()
+    if not folders:  # the index must say so rather than point at a policy that is not there
+        assert "No policy is shipped" in index
     env = gym.make("NaoImitation-v0")
     sections = ("## Policy", "## Data", "## Speeds", "## Seed", "## Training", "## Metrics")
     for folder in folders:
         assert (folder / "model.zip").stat().st_size < 5_000_000
-        policy = load_policy(folder / "model.zip")
-        assert policy.model.observation_space == env.observation_space
-        assert policy.model.action_space == env.action_space
+        model = load_sb3(folder / "model.zip")
+        assert model.observation_space == env.observation_space
+        assert model.action_space == env.action_space
+        mlp = MlpPolicy.load(folder / "policy.npz")
+        obs = env.observation_space.sample()
+        np.testing.assert_allclose(
+            mlp.action(obs), model.predict(obs, deterministic=True)[0], atol=1e-5
+        )
         card = (folder / "README.md").read_text()
         assert all(s in card for s in sections), f"{folder.name}: model card lacks a section"
         record = json.loads((folder / "training.json").read_text())

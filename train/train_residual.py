@@ -12,6 +12,7 @@ override them. Writes, under ``--out`` (default ``runs/<name>``):
 - ``model.zip``: the final policy (loadable by ``nao-imitate evaluate --policy``);
 - ``checkpoints/<name>_<steps>_steps.zip`` every ``checkpoint_every`` steps;
 - ``tb/``: TensorBoard logs (``tensorboard --logdir runs``);
+- ``policy.npz`` + ``policy.json``: the same policy for the numpy forward pass (no torch);
 - ``training.json``: what the model card needs: algorithm, hyperparameters, takes (file stems),
   speeds, seed, steps, wall time, library versions.
 
@@ -62,6 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--takes", nargs="+", default=None, help="MVNX files/folders (default: env default)"
     )
+    p.add_argument("--world", choices=("nominal", "robot"), default=None, help="simulated world")
     p.add_argument("--checkpoint-every", type=int, default=None, help="steps between saves")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -74,7 +76,7 @@ def load_config(args: argparse.Namespace) -> dict[str, Any]:
     except (OSError, json.JSONDecodeError) as exc:
         raise SystemExit(f"train_residual: cannot read config {args.config}: {exc}") from None
     config.pop("_comment", None)
-    for key in ("algo", "timesteps", "n_envs", "seed", "takes", "checkpoint_every"):
+    for key in ("algo", "timesteps", "n_envs", "seed", "takes", "checkpoint_every", "world"):
         value = getattr(args, key)
         if value is not None:
             config[key] = value
@@ -86,7 +88,9 @@ def load_config(args: argparse.Namespace) -> dict[str, Any]:
     return config
 
 
-def make_env_fn(takes: list[str] | None, speeds: tuple[float, float], rank: int, seed: int):
+def make_env_fn(
+    takes: list[str] | None, speeds: tuple[float, float], rank: int, seed: int, world: str
+):
     """A picklable factory of one monitored environment (for SubprocVecEnv workers)."""
 
     def make():
@@ -95,7 +99,7 @@ def make_env_fn(takes: list[str] | None, speeds: tuple[float, float], rank: int,
 
         import nao_imitation_env  # noqa: F401  (registers NaoImitation-v0)
 
-        env = gym.make("NaoImitation-v0", takes=takes or None, speed_range=speeds)
+        env = gym.make("NaoImitation-v0", takes=takes or None, speed_range=speeds, world=world)
         env.action_space.seed(seed + rank)  # reset seeds come from VecEnv.seed(seed) in SB3
         return Monitor(env, info_keywords=("take", "speed"))
 
@@ -157,7 +161,8 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     speeds = tuple(float(v) for v in config["speeds"])
     n_envs, seed = int(config["n_envs"]), int(config["seed"])
     torch.set_num_threads(1)  # the workers use the cores; torch threads would fight them
-    fns = [make_env_fn(takes, speeds, rank, seed) for rank in range(n_envs)]
+    world = config.get("world", "nominal")
+    fns = [make_env_fn(takes, speeds, rank, seed, world) for rank in range(n_envs)]
     env = SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
     out.mkdir(parents=True, exist_ok=True)
     model = build_model(config, env, out / "tb")
@@ -191,6 +196,11 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
         },
     }
     (out / "training.json").write_text(json.dumps(record, indent=2) + "\n")
+    from nao_imitation_env.policy.export import export_sb3
+
+    keys = ("algo", "env_id", "world", "takes", "speeds", "seed", "num_timesteps")
+    card = {k: record[k] for k in keys if k in record}
+    export_sb3(model, out, card=card)  # policy.npz + policy.json: the numpy forward pass
     return model_path
 
 

@@ -23,7 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="nominal: the model exactly; robot: latency, servo, mass, friction and sensor "
         "errors drawn per seed (see transport/robot_world.py)",
     )  # fmt: skip
-    parser.add_argument("--policy", default="none", help="'none' or an SB3 residual policy file")
+    parser.add_argument(
+        "--policy", default="none", help="'none', a policy.npz (or its folder) or an SB3 model.zip"
+    )
     parser.add_argument(
         "--rate", type=float, default=50.0, choices=(50.0, 100.0), metavar="HZ",
         help="control rate: 50 (as ALMotion, default) or 100 (as the DCM)",

@@ -29,7 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="nominal: the model exactly; robot: latency, servo, mass, friction and sensor "
         "errors drawn per seed (see transport/robot_world.py)",
     )  # fmt: skip
-    parser.add_argument("--policy", default="none", help="'none' or an SB3 residual policy file")
+    parser.add_argument(
+        "--policy", default="none", help="'none', a policy.npz (or its folder) or an SB3 model.zip"
+    )
     parser.add_argument("--viewer", action="store_true", help="watch in MuJoCo's viewer (display)")
     parser.add_argument("--video", metavar="OUT.mp4", help="render the robot beside the human")
     parser.add_argument("--json", action="store_true", help="print the episode record as JSON")

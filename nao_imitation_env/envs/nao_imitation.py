@@ -39,7 +39,7 @@ push the reference out of it. **A zero action is exactly the analytic controller
 ``Box(-100, 100, (75,), float32)`` (entries clipped to +-100, NaN replaced by 0), from what the
 real robot measures and what the controller plans, never the simulator's ground truth, so a
 trained policy can run on the robot. Positions are in the support frame of the current tick, m.
-The table is in :mod:`nao_imitation_env.envs.observation`; in short:
+The table is in :mod:`nao_imitation_env.policy.observation`; in short:
 
 =====  ====  =====================================================================
 slice  size  content
@@ -119,18 +119,19 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from nao_imitation_env.envs.observation import (
-    OBS_BOUND,
-    OBS_SIZE,
-    Observer,
-    residual_bound_m,
-    residual_from_action,
-)
-from nao_imitation_env.evaluation.episode import ClosedLoop, EpisodeConfig, _metric_targets
-from nao_imitation_env.evaluation.metrics import measured_support_polygon
+from nao_imitation_env.evaluation.episode import ClosedLoop, EpisodeConfig
+from nao_imitation_env.evaluation.metrics import TICK_METRIC_NAMES
+from nao_imitation_env.evaluation.policy import observe_loop, residual_bound_m
 from nao_imitation_env.evaluation.takes import TakeNotFoundError, bundled_takes, resolve_takes
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.human.source import MAX_SPEED, MIN_SPEED
+from nao_imitation_env.policy.observation import (
+    OBS_BOUND,
+    OBS_SIZE,
+    ComPreview,
+    Observer,
+    residual_from_action,
+)
 from nao_imitation_env.robot.model import NaoModel
 
 DEFAULT_REWARD_WEIGHTS = {"alive": 1.0, "track": 0.5, "balance": 0.5, "action": 0.1, "fall": 10.0}
@@ -138,15 +139,6 @@ DEFAULT_REWARD_WEIGHTS = {"alive": 1.0, "track": 0.5, "balance": 0.5, "action": 
 TRACK_SCALE_MM = 50.0
 #: CoP margin (mm) at which the balance term saturates at +-1.
 MARGIN_SCALE_MM = 30.0
-#: Per-tick metrics in ``info`` (DESIGN.md names; ``zmp_margin_mm`` is this tick's value of what
-#: the episode reports as ``zmp_margin_min_mm``). No timings: ``info`` is deterministic.
-TICK_METRIC_NAMES: tuple[str, ...] = (
-    "hand_error_mm",
-    "foot_error_mm",
-    "joint_rmse_deg",
-    "com_error_mm",
-    "zmp_margin_mm",
-)
 
 
 def default_takes() -> list[Path]:
@@ -216,7 +208,8 @@ class NaoImitationEnv(gym.Env):
         }
         self._nao = NaoModel.load()
         self._take_cache: dict[Path, Any] = {}
-        self._observer = Observer()
+        self._observer = Observer(1.0 / self.episode_config.control_rate_hz)
+        self._preview: ComPreview | None = None
         self.loop: ClosedLoop | None = None
         self._renderer = None
         self._figure = None
@@ -254,9 +247,12 @@ class NaoImitationEnv(gym.Env):
             self._take(path), speed, self._sim_seed, nao=self._nao, config=self.episode_config
         )
         self.loop.reset()
+        self._observer.control_period_s = self.loop.sim.control_period_s
         self._observer.reset()
+        self._preview = ComPreview(self.loop.take)
         self._figure = None
-        return self._observer(self.loop), self._info(dict.fromkeys(TICK_METRIC_NAMES), {})
+        obs = observe_loop(self._observer, self.loop, self._preview)
+        return obs, self._info(dict.fromkeys(TICK_METRIC_NAMES), {})
 
     def step(self, action):
         """One control tick with ``action`` (2,) in [-1, 1] (clipped) as the CoM residual."""
@@ -264,9 +260,9 @@ class NaoImitationEnv(gym.Env):
         if loop is None:
             raise RuntimeError("reset() must be called before step()")
         a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
-        truth = loop.tick(residual_from_action(a, residual_bound_m(loop)))
-        obs = self._observer(loop)
-        tick = self._tick_metrics(truth)
+        loop.tick(residual_from_action(a, residual_bound_m(loop)))
+        obs = observe_loop(self._observer, loop, self._preview)
+        tick = dict(loop.metrics.tick)
         terminated = bool(loop.metrics.fell)
         truncated = not terminated and loop.source.finished(loop.sim.time_s)
         terms = self._reward_terms(tick, terminated, a)
@@ -310,39 +306,6 @@ class NaoImitationEnv(gym.Env):
         if path not in self._take_cache:
             self._take_cache[path] = read_mvnx(path)
         return self._take_cache[path]
-
-    def _tick_metrics(self, truth) -> dict[str, Any]:
-        """This tick's values of the DESIGN.md metrics (None where not available)."""
-        loop = self.loop
-        last = loop.controller.last
-        targets = _metric_targets(last, loop.to_world)
-        out: dict[str, Any] = dict.fromkeys(TICK_METRIC_NAMES)
-        hands = targets.get("hand_targets_world_m")
-        if hands is not None:
-            err = np.linalg.norm(truth.hand_world_m - hands, axis=1)
-            err = err[np.isfinite(err)]
-            if err.size:
-                out["hand_error_mm"] = 1000.0 * float(err.mean())
-        swing = targets.get("swing_foot_target_world_m")
-        side = targets.get("swing_side")
-        if swing is not None and side in ("left", "right"):
-            sole = truth.sole_world_m[0 if side == "left" else 1]
-            err = float(np.linalg.norm(sole - swing))
-            out["foot_error_mm"] = 1000.0 * err if math.isfinite(err) else None
-        q_human = targets.get("q_human_rad")
-        if q_human is not None:
-            diff = truth.q_rad - np.asarray(q_human, dtype=float)
-            diff = diff[np.isfinite(diff)]
-            if diff.size:
-                out["joint_rmse_deg"] = math.degrees(math.sqrt(float(diff @ diff) / diff.size))
-        com_ref = targets.get("com_ref_world_m")
-        if com_ref is not None:
-            err = float(np.linalg.norm(truth.com_world_m[:2] - np.asarray(com_ref)[:2]))
-            out["com_error_mm"] = 1000.0 * err if math.isfinite(err) else None
-        polygon = measured_support_polygon(truth)
-        if polygon is not None and np.all(np.isfinite(truth.cop_world_m)):
-            out["zmp_margin_mm"] = 1000.0 * float(polygon.signed_distance(truth.cop_world_m))
-        return out
 
     def _reward_terms(self, tick: dict[str, Any], fell: bool, action: np.ndarray):
         """The weighted reward terms of the module docstring, from this tick's metrics."""

@@ -20,6 +20,10 @@ computes, over the ticks from the start of the take until the end or the fall:
 - ``limit_violations``: commands sent outside a joint's position limits or moving faster than
   its velocity limit from the previous command (see :func:`command_within_limits`).
 
+Each :meth:`EpisodeMetrics.add` also leaves that tick's values in :attr:`EpisodeMetrics.tick`
+(TICK_METRIC_NAMES: hand, swing foot, joint and CoM errors, and ``zmp_margin_mm``, the CoP's
+margin of this tick), which the Gymnasium environment reports and rewards.
+
 Ticks after a fall are ignored: errors describe the tracking while the robot was up. Metrics
 with no data are None (``null`` in JSON), never a made-up number.
 """
@@ -43,6 +47,16 @@ from nao_imitation_env.transport.mujoco_sim import GroundTruth
 FALL_HEIGHT_M = FALL_TORSO_HEIGHT_M
 #: A foot carrying at least this normal force (N, ~2% of NAO's weight) supports the robot.
 FOOT_LOADED_N = 1.0
+
+#: Per-tick metrics (DESIGN.md names; ``zmp_margin_mm`` is this tick's value of what the episode
+#: reports as ``zmp_margin_min_mm``). No timings: they are deterministic.
+TICK_METRIC_NAMES: tuple[str, ...] = (
+    "hand_error_mm",
+    "foot_error_mm",
+    "joint_rmse_deg",
+    "com_error_mm",
+    "zmp_margin_mm",
+)
 
 #: The per-episode metric names, in report order (report.json's fields without the episode's
 #: identity and duration).
@@ -141,6 +155,8 @@ class EpisodeMetrics:
         self._com_n = 0
         self._zmp_min_m = math.inf
         self._step_ms: list[float] = []
+        #: This tick's values of TICK_METRIC_NAMES (None where not available).
+        self.tick: dict[str, float | None] = dict.fromkeys(TICK_METRIC_NAMES)
 
     def add(
         self,
@@ -171,6 +187,8 @@ class EpisodeMetrics:
         """
         if self.fell:
             return True
+        tick = dict.fromkeys(TICK_METRIC_NAMES)
+        self.tick = tick
         self.ticks += 1
         self.last_time_s = truth.time_s
         t_rel = truth.time_s - self.start_time_s
@@ -186,21 +204,28 @@ class EpisodeMetrics:
             err = err[np.isfinite(err)]
             self._hand_sum_m += float(err.sum())
             self._hand_n += err.size
+            if err.size:
+                tick["hand_error_mm"] = 1000.0 * float(err.mean())
         if swing_foot_target_world_m is not None and swing_side in ("left", "right"):
             sole = truth.sole_world_m[0 if swing_side == "left" else 1]
             err = float(np.linalg.norm(sole - np.asarray(swing_foot_target_world_m)))
+            tick["foot_error_mm"] = 1000.0 * err if math.isfinite(err) else None
             if math.isfinite(err):
                 self._foot_sum_m += err
                 self._foot_n += 1
         if q_human_rad is not None:
             diff = truth.q_rad - np.asarray(q_human_rad, dtype=float)
             diff = diff[np.isfinite(diff)]
-            self._joint_sq_sum_rad2 += float(diff @ diff)
+            sq = float(diff @ diff)
+            self._joint_sq_sum_rad2 += sq
             self._joint_n += diff.size
+            if diff.size:
+                tick["joint_rmse_deg"] = math.degrees(math.sqrt(sq / diff.size))
         com_ref_xy = _NAN2
         if com_ref_world_m is not None:
             com_ref_xy = np.asarray(com_ref_world_m, dtype=float)[:2]
             err = float(np.linalg.norm(truth.com_world_m[:2] - com_ref_xy))
+            tick["com_error_mm"] = 1000.0 * err if math.isfinite(err) else None
             if math.isfinite(err):
                 self._com_sum_m += err
                 self._com_n += 1
@@ -209,6 +234,7 @@ class EpisodeMetrics:
         if polygon is not None and np.all(np.isfinite(truth.cop_world_m)):
             margin = float(polygon.signed_distance(truth.cop_world_m))
             self._zmp_min_m = min(self._zmp_min_m, margin)
+            tick["zmp_margin_mm"] = 1000.0 * margin
 
         if self.trace is not None:
             tr = self.trace

@@ -1,68 +1,64 @@
-"""Trained residual policies (Stable-Baselines3) as :data:`~.episode.ResidualPolicy` callables.
+"""Trained residual policies as :data:`~.episode.ResidualPolicy` callables on a ClosedLoop.
 
-A policy file is an SB3 ``.zip`` trained on the ``NaoImitation-v0`` environment; at every tick
-it sees the environment's observation of the running loop and its action becomes the residual
-CoM offset exactly as in the environment, so evaluation replays what training optimised.
-Stable-Baselines3 (and torch) come with the ``train`` extra and are imported only here.
+A policy file is a ``policy.npz`` (numpy forward pass, no torch) or an SB3 ``.zip`` trained on
+``NaoImitation-v0`` (:mod:`nao_imitation_env.policy.runner`); at every tick it sees the
+environment's observation of the running loop (:func:`observe_loop`) and its action becomes the
+residual CoM offset exactly as in the environment, so evaluation replays what training
+optimised.
 """
 
 from __future__ import annotations
 
 import os
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from nao_imitation_env.errors import NaoImitationError
+from nao_imitation_env.policy.errors import PolicyError
+from nao_imitation_env.policy.observation import ComPreview, Observer
+from nao_imitation_env.policy.runner import ResidualRunner, load_runner
 
-#: SB3 algorithms tried, in order, to load a policy file (the file does not name its class).
-ALGORITHMS: tuple[str, ...] = ("PPO", "SAC", "TD3", "A2C", "DDPG")
-
-
-class PolicyError(NaoImitationError):
-    """A policy cannot be loaded (missing file, missing ``train`` extra, not an SB3 policy)."""
+__all__ = ["LoopPolicy", "PolicyError", "load_policy", "observe_loop", "residual_bound_m"]
 
 
-class SB3ResidualPolicy:
-    """Calls an SB3 model on the environment's observation of a :class:`ClosedLoop`."""
+def residual_bound_m(loop) -> float:
+    """The per-axis bound (m) that an action of 1 maps to in this loop's controller."""
+    return float(loop.controller.config.balance.residual_bound_m)
 
-    def __init__(self, model: Any, name: str) -> None:
-        from nao_imitation_env.envs.observation import Observer
 
-        self.model = model
-        self.name = name
-        self._observer = Observer()
+def loop_preview_m(loop, preview: ComPreview | None) -> np.ndarray | None:
+    """The human CoM preview at a ClosedLoop's current take time (None before the take)."""
+    if preview is None or loop.source is None:
+        return None
+    return preview.at(loop.source.take_time(loop.sim.time_s))
+
+
+def observe_loop(observer: Observer, loop, preview: ComPreview | None) -> np.ndarray:
+    """The observation of a :class:`~.episode.ClosedLoop` at its current tick."""
+    preview_m = loop_preview_m(loop, preview)
+    return observer.observe(loop.state, loop.controller.last, loop.speed, preview_m)
+
+
+class LoopPolicy:
+    """A :class:`ResidualRunner` fed from a running ClosedLoop (one episode after another)."""
+
+    def __init__(self, runner: ResidualRunner) -> None:
+        self.runner = runner
+        self.name = runner.name
         self._loop = None
+        self._preview: ComPreview | None = None
 
     def __call__(self, loop) -> np.ndarray:
-        from nao_imitation_env.envs.observation import residual_bound_m, residual_from_action
-
+        runner = self.runner
         if loop is not self._loop:  # a new episode
             self._loop = loop
-            self._observer.reset()
-        action, _ = self.model.predict(self._observer(loop), deterministic=True)
-        return residual_from_action(action, residual_bound_m(loop))
+            runner.observer.control_period_s = loop.sim.control_period_s
+            runner.reset()
+            self._preview = ComPreview(loop.take)
+        preview_m = loop_preview_m(loop, self._preview)
+        return runner.step(loop.state, loop.controller.last, loop.speed, preview_m)
 
 
-def load_policy(path: str | os.PathLike) -> SB3ResidualPolicy:
-    """Load an SB3 policy file; :class:`PolicyError` says what is wrong."""
-    path = Path(path)
-    if not path.is_file():
-        raise PolicyError(f"{path}: no such policy file")
-    try:
-        import stable_baselines3 as sb3
-    except ImportError as exc:
-        raise PolicyError(
-            f"--policy {path} needs Stable-Baselines3 and torch ({exc}); install the train "
-            "extra: pip install 'nao-imitation[train]'"
-        ) from exc
-    errors = []
-    for algorithm in ALGORITHMS:
-        try:
-            model = getattr(sb3, algorithm).load(str(path), device="cpu")
-        except Exception as exc:  # SB3 raises various errors for a mismatching class
-            errors.append(f"{algorithm}: {type(exc).__name__}")
-            continue
-        return SB3ResidualPolicy(model, str(path))
-    raise PolicyError(f"{path}: not a Stable-Baselines3 policy ({'; '.join(errors)})")
+def load_policy(path: str | os.PathLike, residual_bound: float = 0.02) -> LoopPolicy:
+    """Load ``policy.npz``, a policy folder or an SB3 .zip; :class:`PolicyError` says what is
+    wrong."""
+    return LoopPolicy(load_runner(path, 0.02, residual_bound))

@@ -1,5 +1,10 @@
-"""The observation and action of ``NaoImitation-v0``, shared by the environment and by
-evaluation of trained policies (so a policy sees exactly what it was trained on).
+"""The observation and action of ``NaoImitation-v0``, shared by the environment, evaluation
+and deployment of trained policies (so a policy sees exactly what it was trained on).
+
+:class:`Observer` builds it from what one tick gives: the robot's measurements
+(:class:`~nao_imitation_env.control.state.RobotState`), the controller's
+:class:`~nao_imitation_env.control.controller.StepInfo`, the playback speed and, on a recorded
+take, the human CoM preview (:class:`ComPreview`; zeros on a live stream, which has no future).
 
 Observation (float32, OBS_SIZE = 75), from measurements and the controller's plan only (no
 simulator ground truth), positions in the controller's support frame of the current tick
@@ -32,13 +37,20 @@ filter's ``residual_bound_m`` (2 cm per axis by default): ``residual_com_m = act
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from nao_imitation_env.balance.phase import SupportPhase
 from nao_imitation_env.balance.planar import inverse, transform_points
+from nao_imitation_env.control.state import RobotState
+from nao_imitation_env.human import rotations
 from nao_imitation_env.human.segments import segment_index
+from nao_imitation_env.human.take import Take
 from nao_imitation_env.robot.constants import V_MAX_RAD_S
+
+if TYPE_CHECKING:  # the controller (pinocchio, the solver) is not needed to build observations
+    from nao_imitation_env.control.controller import StepInfo
 
 OBS_SIZE = 75
 #: Every entry is clipped to +-OBS_BOUND (the largest, joint velocities, stay below 50 rad/s).
@@ -50,36 +62,51 @@ _NAO_HIP_HEIGHT_M = 0.248
 _PELVIS = segment_index("Pelvis")
 
 
-def residual_bound_m(loop) -> float:
-    """The per-axis bound (m) that an action of 1 maps to."""
-    return float(loop.controller.config.balance.residual_bound_m)
-
-
 def residual_from_action(action: np.ndarray, bound_m: float = 0.02) -> np.ndarray:
     """(2,) residual CoM offset, support frame, m, from an action in [-1, 1] (clipped)."""
     a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
     return a * bound_m
 
 
-class Observer:
-    """Builds observations of one episode (keeps the previous encoder reading)."""
+#: Name of this observation layout; a policy file names the layout it was trained on.
+OBSERVATION_LAYOUT = "nao_imitation_v0_obs75"
 
-    def __init__(self) -> None:
+
+class Observer:
+    """Builds the observations of one episode (keeps the previous encoder reading).
+
+    Args:
+        control_period_s: seconds between ticks (for the encoder velocities).
+    """
+
+    def __init__(self, control_period_s: float) -> None:
+        self.control_period_s = float(control_period_s)
         self._q_prev: np.ndarray | None = None
         self._vmax = 2.0 * V_MAX_RAD_S
-        self._hip_ratio: float | None = None
 
     def reset(self) -> None:
         self._q_prev = None
-        self._hip_ratio = None
 
-    def __call__(self, loop) -> np.ndarray:
-        state, info = loop.state, loop.controller.last
+    def observe(
+        self,
+        state: RobotState,
+        info: StepInfo | None,
+        speed: float,
+        preview_m: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """(OBS_SIZE,) float32 observation of this tick (see the module docstring).
+
+        Args:
+            state: this tick's measurements.
+            info: the controller's last step (None before its first step).
+            speed: the playback speed.
+            preview_m: (6,) the human CoM preview (:meth:`ComPreview.at`), or None for zeros.
+        """
         obs = np.zeros(OBS_SIZE, dtype=np.float64)
         q = np.asarray(state.q_rad, dtype=float)
         obs[0:24] = q
         if self._q_prev is not None:
-            dq = (q - self._q_prev) / loop.sim.control_period_s
+            dq = (q - self._q_prev) / self.control_period_s
             obs[24:48] = np.clip(dq, -self._vmax, self._vmax)
         self._q_prev = q.copy()
         w, x, y, z = np.asarray(state.torso_quat_wxyz, dtype=float)
@@ -89,12 +116,10 @@ class Observer:
         if info is not None:
             to_support = inverse(np.asarray(info.support_pose_world, dtype=float))
             polygon = info.polygon_world
-            centre = polygon.centroid_m
+            centre = transform_points(to_support, polygon.centroid_m)
 
             def rel(p_world: np.ndarray) -> np.ndarray:
-                return transform_points(to_support, p_world[:2]) - transform_points(
-                    to_support, centre
-                )
+                return transform_points(to_support, p_world[:2]) - centre
 
             com = np.asarray(info.com_plan_world_m, dtype=float)[:2]
             obs[54:56] = rel(com)
@@ -107,28 +132,60 @@ class Observer:
             obs[61 + int(SupportPhase(info.support_phase))] = 1.0
             obs[64:66] = rel(np.asarray(info.com_ref_world_m, dtype=float))
             obs[66:68] = rel(np.asarray(info.zmp_ref_world_m, dtype=float))
-        obs[68:74] = self._preview(loop)
-        obs[74] = loop.speed
+        if preview_m is not None:
+            obs[68:74] = preview_m
+        obs[74] = speed
         obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
         return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
 
-    def _preview(self, loop) -> np.ndarray:
-        source, take = loop.source, loop.take
-        out = np.zeros(2 * len(PREVIEW_S))
-        if source is None or take.com is None:
-            return out
-        t_take = source.take_time(loop.sim.time_s)
-        now = take.frame_at(t_take)
-        if self._hip_ratio is None:
+
+class ComPreview:
+    """The human CoM's horizontal displacement PREVIEW_S of take time ahead of a recorded take,
+    in the human pelvis' heading frame, scaled to NAO by the hip height ratio: (6,) m."""
+
+    def __init__(self, take: Take) -> None:
+        self.take = take
+        self._hip_ratio = 0.0
+        if take.com is not None:
             floor = float(take.positions[0, :, 2].min())
             hip = float(take.positions[0, _PELVIS, 2]) - floor
             self._hip_ratio = _NAO_HIP_HEIGHT_M / hip if hip > 0.05 else 0.0
-        w, x, y, z = now.orientations_wxyz[_PELVIS]
+
+    def at(self, take_time_s: float) -> np.ndarray:
+        """The preview at take time ``take_time_s`` (zeros if the take has no CoM)."""
+        take = self.take
+        out = np.zeros(2 * len(PREVIEW_S))
+        if take.com is None:
+            return out
+        com_now, pelvis = self._com_and_pelvis(take_time_s)
+        w, x, y, z = pelvis
         yaw = math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
         c, s = math.cos(-yaw), math.sin(-yaw)
         rot = np.array([[c, -s], [s, c]])
         for k, ahead in enumerate(PREVIEW_S):
-            future = take.frame_at(t_take + ahead)
-            d = (future.com_world_m[:2] - now.com_world_m[:2]) @ rot.T
+            com_future, _ = self._com_and_pelvis(take_time_s + ahead, pelvis=False)
+            d = (com_future[:2] - com_now[:2]) @ rot.T
             out[2 * k : 2 * k + 2] = self._hip_ratio * d
         return out
+
+    def _com_and_pelvis(self, t_s: float, pelvis: bool = True):
+        """The CoM (3,) and pelvis orientation (4,) of :meth:`Take.frame_at` at ``t_s``, the
+        same numbers, without interpolating the other segments."""
+        take = self.take
+        if not np.isfinite(t_s):
+            raise ValueError(f"frame_at needs a finite time, got {t_s}")
+        times = take.times
+        t = float(np.clip(t_s, times[0], times[-1]))
+        i = int(np.searchsorted(times, t, side="right")) - 1
+        if i >= take.num_frames - 1:
+            i = take.num_frames - 1
+            return take.com[i], take.orientations[i, _PELVIS]
+        u = (t - times[i]) / (times[i + 1] - times[i])
+        if u == 0.0:
+            return take.com[i], take.orientations[i, _PELVIS]
+        com = (1.0 - u) * take.com[i] + u * take.com[i + 1]
+        if not pelvis:
+            return com, None
+        q0 = take.orientations[i, _PELVIS : _PELVIS + 1]
+        q1 = take.orientations[i + 1, _PELVIS : _PELVIS + 1]
+        return com, rotations.slerp(q0, q1, u)[0]
