@@ -1,0 +1,102 @@
+"""The environment step's shortcuts give the same numbers, bit for bit, as the direct ways:
+the CoM preview as interpolating whole frames, the per-tick metrics as recomputing them from
+the ground truth and the controller's targets."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+from conftest import PROJECT_ROOT
+
+import nao_imitation_env.envs  # noqa: F401  (registers NaoImitation-v0)
+from nao_imitation_env.evaluation.episode import _metric_targets
+from nao_imitation_env.evaluation.metrics import TICK_METRIC_NAMES, measured_support_polygon
+from nao_imitation_env.evaluation.takes import bundled_takes
+from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.policy.observation import (
+    _NAO_HIP_HEIGHT_M,
+    _PELVIS,
+    PREVIEW_S,
+    ComPreview,
+)
+
+
+def preview_from_frames(take, t_take: float) -> np.ndarray:
+    """The preview from whole interpolated frames (``Take.frame_at``)."""
+    floor = float(take.positions[0, :, 2].min())
+    hip = float(take.positions[0, _PELVIS, 2]) - floor
+    ratio = _NAO_HIP_HEIGHT_M / hip if hip > 0.05 else 0.0
+    now = take.frame_at(t_take)
+    w, x, y, z = now.orientations_wxyz[_PELVIS]
+    yaw = math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+    c, s = math.cos(-yaw), math.sin(-yaw)
+    rot = np.array([[c, -s], [s, c]])
+    out = np.zeros(6)
+    for k, ahead in enumerate(PREVIEW_S):
+        d = (take.frame_at(t_take + ahead).com_world_m[:2] - now.com_world_m[:2]) @ rot.T
+        out[2 * k : 2 * k + 2] = ratio * d
+    return out
+
+
+def test_com_preview_equals_interpolating_whole_frames():
+    for path in bundled_takes():
+        take = read_mvnx(path)
+        preview = ComPreview(take)
+        times = np.concatenate(
+            [np.linspace(-0.3, take.times[-1] + 0.4, 60), take.times[:10], take.times[-3:]]
+        )
+        for t in times:
+            np.testing.assert_array_equal(preview.at(t), preview_from_frames(take, t))
+
+
+def tick_metrics_from_truth(loop) -> dict:
+    """This tick's metrics recomputed from the ground truth and the controller's targets."""
+    truth = loop.truth
+    targets = _metric_targets(loop.controller.last, loop.to_world)
+    out = dict.fromkeys(TICK_METRIC_NAMES)
+    hands = targets.get("hand_targets_world_m")
+    if hands is not None:
+        err = np.linalg.norm(truth.hand_world_m - hands, axis=1)
+        err = err[np.isfinite(err)]
+        if err.size:
+            out["hand_error_mm"] = 1000.0 * float(err.mean())
+    swing, side = targets.get("swing_foot_target_world_m"), targets.get("swing_side")
+    if swing is not None and side in ("left", "right"):
+        err = float(np.linalg.norm(truth.sole_world_m[0 if side == "left" else 1] - swing))
+        out["foot_error_mm"] = 1000.0 * err if math.isfinite(err) else None
+    q_human = targets.get("q_human_rad")
+    if q_human is not None:
+        diff = truth.q_rad - np.asarray(q_human, dtype=float)
+        diff = diff[np.isfinite(diff)]
+        if diff.size:
+            out["joint_rmse_deg"] = math.degrees(math.sqrt(float(diff @ diff) / diff.size))
+    com_ref = targets.get("com_ref_world_m")
+    if com_ref is not None:
+        err = float(np.linalg.norm(truth.com_world_m[:2] - np.asarray(com_ref)[:2]))
+        out["com_error_mm"] = 1000.0 * err if math.isfinite(err) else None
+    polygon = measured_support_polygon(truth)
+    if polygon is not None and np.all(np.isfinite(truth.cop_world_m)):
+        out["zmp_margin_mm"] = 1000.0 * float(polygon.signed_distance(truth.cop_world_m))
+    return out
+
+
+def test_tick_metrics_in_info_equal_recomputing_them_from_the_ground_truth():
+    kick = PROJECT_ROOT / "mocap" / "demo" / "kick.mvnx"  # single support: swing foot too
+    env = gym.make("NaoImitation-v0", takes=[kick], speed_range=(2.0, 2.0))
+    rng = np.random.default_rng(0)
+    try:
+        env.reset(seed=4)
+        loop = env.unwrapped.loop
+        seen = set()
+        for _ in range(150):
+            _, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, 2))
+            expected = tick_metrics_from_truth(loop)
+            assert {k: info[k] for k in TICK_METRIC_NAMES} == expected
+            seen |= {k for k, v in expected.items() if v is not None}
+            if terminated or truncated:
+                break
+        assert seen == set(TICK_METRIC_NAMES)  # every metric was exercised
+    finally:
+        env.close()
