@@ -36,7 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from nao_imitation_env.balance.support_polygon import SupportPolygon, convex_hull
+from nao_imitation_env.balance.errors import BalanceInputError
+from nao_imitation_env.balance.support_polygon import SupportPolygon
 from nao_imitation_env.control.safety import command_within_limits
 from nao_imitation_env.evaluation.report import EPISODE_FIELDS
 from nao_imitation_env.robot.standing import FALL_TILT_DEG, FALL_TORSO_HEIGHT_M
@@ -83,9 +84,10 @@ def measured_support_polygon(truth: GroundTruth) -> SupportPolygon | None:
     if not np.any(loaded):
         return None
     corners = truth.sole_corners_world_m[loaded].reshape(-1, 2)
-    if convex_hull(corners).shape[0] < 3:
+    try:
+        return SupportPolygon(corners, frame="world")
+    except BalanceInputError:  # the corners are collinear (a foot on its edge): no polygon
         return None
-    return SupportPolygon(corners, frame="world")
 
 
 @dataclass

@@ -497,19 +497,18 @@ class MujocoTransport:
         others: list[str] = []
         floor = self._floor_geom
         sole_l, sole_r = self._sole_geoms
-        for i in range(d.ncon):
-            contact = d.contact[i]
-            g1, g2 = int(contact.geom1), int(contact.geom2)
-            if g1 != floor and g2 != floor:
-                continue
+        contacts = d.contact  # field arrays over the ncon contacts (no per-contact structs)
+        geom1, geom2, pos = contacts.geom1, contacts.geom2, contacts.pos
+        for i in np.flatnonzero((geom1 == floor) | (geom2 == floor)):
+            g1, g2 = int(geom1[i]), int(geom2[i])
             other = g2 if g1 == floor else g1
             if other == sole_l or other == sole_r:
-                mujoco.mj_contactForce(m, d, i, self._force6)
+                mujoco.mj_contactForce(m, d, int(i), self._force6)
                 # Normal force along the contact frame's first axis (the floor normal, +z).
                 fn = max(0.0, float(self._force6[0]))
                 k = 0 if other == sole_l else 1
                 force[k] += fn
-                moment[k] += fn * contact.pos[0:2]
+                moment[k] += fn * pos[i, 0:2]
             else:
                 body = int(m.geom_bodyid[other])
                 if body not in self._foot_bodies:
