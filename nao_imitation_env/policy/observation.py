@@ -36,6 +36,7 @@ filter's ``residual_bound_m`` (2 cm per axis by default): ``residual_com_m = act
 
 from __future__ import annotations
 
+import bisect
 import math
 from typing import TYPE_CHECKING
 
@@ -145,6 +146,7 @@ class ComPreview:
 
     def __init__(self, take: Take) -> None:
         self.take = take
+        self._times = [float(t) for t in take.times]
         self._hip_ratio = 0.0
         if take.com is not None:
             floor = float(take.positions[0, :, 2].min())
@@ -172,11 +174,11 @@ class ComPreview:
         """The CoM (3,) and pelvis orientation (4,) of :meth:`Take.frame_at` at ``t_s``, the
         same numbers, without interpolating the other segments."""
         take = self.take
-        if not np.isfinite(t_s):
+        if not math.isfinite(t_s):
             raise ValueError(f"frame_at needs a finite time, got {t_s}")
-        times = take.times
-        t = float(np.clip(t_s, times[0], times[-1]))
-        i = int(np.searchsorted(times, t, side="right")) - 1
+        times = self._times
+        t = min(max(float(t_s), times[0]), times[-1])
+        i = bisect.bisect_right(times, t) - 1
         if i >= take.num_frames - 1:
             i = take.num_frames - 1
             return take.com[i], take.orientations[i, _PELVIS]
