@@ -1,0 +1,91 @@
+"""Copies of a take as if recorded elsewhere: turned and moved, or mirrored left to right.
+
+For held-out evaluation (the same gestures, another heading or the other side) and for the
+symmetry tests: the pipeline must give the same, or the mirrored, robot motion.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from nao_imitation_env.human import rotations
+from nao_imitation_env.human.segments import JOINT_NAMES, SEGMENT_NAMES
+from nao_imitation_env.human.take import Take
+
+_VECTOR_FIELDS = ("velocities", "accelerations", "com_velocity", "com_acceleration")
+_AXIAL_FIELDS = ("angular_velocities", "angular_accelerations")  # pseudo-vectors
+
+
+def _map_optional(take: Take, names, fn) -> dict:
+    return {n: None if getattr(take, n) is None else fn(getattr(take, n)) for n in names}
+
+
+def turned(take: Take, yaw_rad: float, shift_m: np.ndarray) -> Take:
+    """``take`` rotated by ``yaw_rad`` about the world z axis, then moved by ``shift_m``."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    q_yaw = np.array([np.cos(yaw_rad / 2), 0.0, 0.0, np.sin(yaw_rad / 2)])
+
+    def orient(q: np.ndarray) -> np.ndarray:
+        return rotations.multiply(np.broadcast_to(q_yaw, q.shape), q)
+
+    calibration = {
+        name: dataclasses.replace(
+            pose, positions=pose.positions @ rot.T + shift_m, orientations=orient(pose.orientations)
+        )
+        for name, pose in take.calibration.items()
+    }
+    return dataclasses.replace(
+        take,
+        positions=take.positions @ rot.T + shift_m,
+        orientations=orient(take.orientations),
+        com=None if take.com is None else take.com @ rot.T + shift_m,
+        calibration=calibration,
+        **_map_optional(take, _VECTOR_FIELDS + _AXIAL_FIELDS, lambda a: a @ rot.T),
+    )
+
+
+def _other_side(name: str) -> str:
+    return name.replace("Left", "#").replace("Right", "Left").replace("#", "Right")
+
+
+def mirrored(take: Take) -> Take:
+    """``take`` reflected through the world x-z plane (y -> -y), left and right swapped.
+
+    A rotation R becomes S R S with S = diag(1, -1, 1): quaternion (w, -x, y, -z); ZXY Euler
+    joint angles (z, x, y) become (-z, -x, y); positions and vectors flip y, pseudo-vectors
+    (angular rates) flip x and z.
+    """
+    seg = np.array([SEGMENT_NAMES.index(_other_side(n)) for n in SEGMENT_NAMES])
+    joint = np.array([JOINT_NAMES.index(_other_side(n)) for n in JOINT_NAMES])
+    flip_y, flip_xz = np.array([1.0, -1.0, 1.0]), np.array([-1.0, 1.0, -1.0])
+    flip_q = np.array([1.0, -1.0, 1.0, -1.0])
+
+    def per_segment(sign):
+        return lambda a: a[:, seg] * sign
+
+    calibration = {
+        name: dataclasses.replace(
+            pose,
+            positions=pose.positions[seg] * flip_y,
+            orientations=pose.orientations[seg] * flip_q,
+        )
+        for name, pose in take.calibration.items()
+    }
+    return dataclasses.replace(
+        take,
+        positions=take.positions[:, seg] * flip_y,
+        orientations=take.orientations[:, seg] * flip_q,
+        joint_angles=None
+        if take.joint_angles is None
+        else take.joint_angles[:, joint] * np.array([-1.0, -1.0, 1.0]),
+        joint_angles_xzy=None,
+        com=None if take.com is None else take.com * flip_y,
+        foot_contacts=None if take.foot_contacts is None else take.foot_contacts[:, [2, 3, 0, 1]],
+        calibration=calibration,
+        **_map_optional(take, ("velocities", "accelerations"), per_segment(flip_y)),
+        **_map_optional(take, _AXIAL_FIELDS, per_segment(flip_xz)),
+        **_map_optional(take, ("com_velocity", "com_acceleration"), lambda a: a * flip_y),
+    )
