@@ -24,8 +24,10 @@ Each :meth:`EpisodeMetrics.add` also leaves that tick's values in :attr:`Episode
 (TICK_METRIC_NAMES: hand, swing foot, joint and CoM errors, and ``zmp_margin_mm``, the CoP's
 margin of this tick), which the Gymnasium environment reports and rewards.
 
-Ticks after a fall are ignored: errors describe the tracking while the robot was up. Metrics
-with no data are None (``null`` in JSON), never a made-up number.
+Ticks after a fall are ignored: errors describe the tracking while the robot was up. Ticks of
+the settle time after the take (``settling=True``: the robot holds the take's last frame) count
+for ``fell``, ``limit_violations`` and ``zmp_margin_min_mm``, not for the tracking errors or the
+step times. Metrics with no data are None (``null`` in JSON), never a made-up number.
 """
 
 from __future__ import annotations
@@ -172,6 +174,7 @@ class EpisodeMetrics:
         com_ref_world_m: np.ndarray | None = None,
         zmp_ref_world_m: np.ndarray | None = None,
         step_ms: float | None = None,
+        settling: bool = False,
     ) -> bool:
         """Record one tick; returns True once the robot has fallen (then further ticks are
         ignored).
@@ -186,6 +189,8 @@ class EpisodeMetrics:
             com_ref_world_m: (2,) or (3,) CoM reference (its xy is used), world.
             zmp_ref_world_m: (2,) the balance filter's ZMP reference, world (plots only).
             step_ms: the controller's compute time for this step, ms.
+            settling: a tick of the settle time after the take (falls, limits and the CoP
+                margin count; the errors and step times do not).
         """
         if self.fell:
             return True
@@ -198,29 +203,34 @@ class EpisodeMetrics:
             if not command_within_limits(q_cmd_rad, self._prev_cmd, self.control_period_s):
                 self.limit_violations += 1
             self._prev_cmd = np.array(q_cmd_rad, dtype=float)
-        if step_ms is not None and math.isfinite(step_ms):
+        # Settle ticks count for falls, limits and the CoP margin, not for the errors or the
+        # step times; this tick's values (``tick``) are reported all the same.
+        track = not settling
+        if step_ms is not None and math.isfinite(step_ms) and track:
             self._step_ms.append(float(step_ms))
 
         if hand_targets_world_m is not None:
             err = np.linalg.norm(truth.hand_world_m - np.asarray(hand_targets_world_m), axis=1)
             err = err[np.isfinite(err)]
-            self._hand_sum_m += float(err.sum())
-            self._hand_n += err.size
+            if track:
+                self._hand_sum_m += float(err.sum())
+                self._hand_n += err.size
             if err.size:
                 tick["hand_error_mm"] = 1000.0 * float(err.mean())
         if swing_foot_target_world_m is not None and swing_side in ("left", "right"):
             sole = truth.sole_world_m[0 if swing_side == "left" else 1]
             err = float(np.linalg.norm(sole - np.asarray(swing_foot_target_world_m)))
             tick["foot_error_mm"] = 1000.0 * err if math.isfinite(err) else None
-            if math.isfinite(err):
+            if math.isfinite(err) and track:
                 self._foot_sum_m += err
                 self._foot_n += 1
         if q_human_rad is not None:
             diff = truth.q_rad - np.asarray(q_human_rad, dtype=float)
             diff = diff[np.isfinite(diff)]
             sq = float(diff @ diff)
-            self._joint_sq_sum_rad2 += sq
-            self._joint_n += diff.size
+            if track:
+                self._joint_sq_sum_rad2 += sq
+                self._joint_n += diff.size
             if diff.size:
                 tick["joint_rmse_deg"] = math.degrees(math.sqrt(sq / diff.size))
         com_ref_xy = _NAN2
@@ -228,7 +238,7 @@ class EpisodeMetrics:
             com_ref_xy = np.asarray(com_ref_world_m, dtype=float)[:2]
             err = float(np.linalg.norm(truth.com_world_m[:2] - com_ref_xy))
             tick["com_error_mm"] = 1000.0 * err if math.isfinite(err) else None
-            if math.isfinite(err):
+            if math.isfinite(err) and track:
                 self._com_sum_m += err
                 self._com_n += 1
 
