@@ -7,10 +7,12 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import PROJECT_ROOT
 
 import nao_imitation_env.envs  # noqa: F401  (registers NaoImitation-v0)
 from nao_imitation_env.control.state import JointCommand
-from nao_imitation_env.evaluation.episode import EpisodeConfig
+from nao_imitation_env.evaluation.episode import EpisodeConfig, run_episode
+from nao_imitation_env.evaluation.report import build_report
 from nao_imitation_env.evaluation.takes import bundled_takes
 from nao_imitation_env.robot import NaoModel
 from nao_imitation_env.robot.constants import JOINT_NAMES
@@ -172,6 +174,15 @@ def test_backlash_play_holds_until_the_band_is_left():
 def test_world_is_recorded_by_the_environment_and_refused_when_unknown():
     with pytest.raises(UnknownWorldError, match="martian"):
         EpisodeConfig(world="martian")
+    record = run_episode(
+        PROJECT_ROOT / "mocap" / "demo" / "weight_shift_left.mvnx",
+        seed=2,
+        config=EpisodeConfig(world="robot"),
+    )
+    assert record["world"] == "robot" and not record["fell"]
+    drawn = record["robot_world"]
+    assert 20.0 <= drawn["latency_ms"] <= 40.0 and 0.4 <= drawn["friction"] <= 1.0
+    assert build_report([record])["summary"]["world"] == "robot"
     take = next(p for p in bundled_takes() if p.stem == "both_arms_raise")
     env = gym.make("NaoImitation-v0", takes=[take], world="robot")
     try:

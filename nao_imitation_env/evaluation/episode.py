@@ -278,6 +278,7 @@ class ClosedLoop:
             **{k: metrics[k] for k in metrics if k not in ("ticks", "fall_reason")},
             "fall_reason": metrics["fall_reason"],
             "world": self.config.world,
+            **({"robot_world": self.sim.world.summary()} if self.sim.world is not None else {}),
             "control_rate_hz": self.config.control_rate_hz,
             "settle_s": self.config.settle_s,
             **self.controller.guard_report(),
