@@ -27,7 +27,15 @@ from nao_imitation_env.transport.robot_world import RobotWorldRanges
 HERE = Path(__file__).resolve().parent
 DEFAULT_TAKES = [
     HERE.parent / "mocap" / "demo" / f"{n}.mvnx"
-    for n in ("kick", "single_leg_stance_left", "squat", "arm_swings_fast", "bend_forward")
+    for n in (
+        "kick_fast",
+        "knee_raise_fast",
+        "kick",
+        "single_leg_stance_left",
+        "squat",
+        "arm_swings_fast",
+        "bend_forward",
+    )
 ]
 BASE = RobotWorldRanges()
 VARIANTS: dict[str, RobotWorldRanges] = {
