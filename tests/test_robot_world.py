@@ -99,7 +99,13 @@ def test_servos_masses_and_friction_are_changed_in_the_mujoco_model(nao):
     np.testing.assert_allclose(
         m.actuator_gainprm[:, 0], nominal.actuator_gainprm[:, 0] * w.stiffness_scale
     )
-    assert 0.7 * 0.6 <= w.stiffness_scale.min() and w.stiffness_scale.max() <= 1.3
+    assert 0.7 * 0.35 * 0.6 <= w.stiffness_scale.min() and w.stiffness_scale.max() <= 1.3
+    # The leg servos are drawn between HULKs' identified gain (21.1) and the model's 60.
+    legs = sim._leg_servos
+    assert legs.sum() == 11  # one servo for the coupled HipYawPitch
+    kp_legs = m.actuator_gainprm[legs & ~w.hot, 0]
+    assert kp_legs.min() >= 21.1 * 0.7 - 1e-9 and kp_legs.max() <= 60.0 * 1.3 + 1e-9
+    assert np.all(m.actuator_gainprm[~legs & ~w.hot, 0] >= 21.1 * 0.7 - 1e-9)
     assert w.hot.any()
     np.testing.assert_allclose(
         m.actuator_forcerange[w.hot],

@@ -58,6 +58,8 @@ TORSO_BODY = "torso"
 SOLE_GEOMS: dict[str, str] = {"left": "l_sole_box", "right": "r_sole_box"}
 #: A foot whose contacts carry less than this normal force (N) does not count for the CoP.
 MIN_COP_FORCE_N = 1e-3
+#: Actuator names of the leg servos end with one of these.
+_LEG_JOINT_ENDINGS = ("HipYawPitch", "HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")
 #: Clearance (m) between the lowest sole corner and the floor after a randomised reset.
 _RESET_CLEARANCE_M = 1e-4
 
@@ -287,6 +289,11 @@ class MujocoTransport:
             )
         }
         self._kp = self.model.actuator_gainprm[:, 0].copy()
+        names = [
+            mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, i)
+            for i in range(self.model.nu)
+        ]
+        self._leg_servos = np.array([n.endswith(_LEG_JOINT_ENDINGS) for n in names])
         self._pending: list[tuple[int, np.ndarray, float]] = []  # (due step, ctrl, stiffness)
         self._step = 0
         self._latency_steps = 0
@@ -566,7 +573,7 @@ class MujocoTransport:
         m = self.model
         for name, value in self._nominal.items():
             getattr(m, name)[:] = value
-        w = RobotWorld.draw(self._world_rng, m.nu, m.nbody, self.world_ranges)
+        w = RobotWorld.draw(self._world_rng, m.nu, m.nbody, self.world_ranges, self._leg_servos)
         self.world = w
         self._noise_rng = np.random.default_rng(self._world_rng.integers(2**63))
         self._latency_steps = round(w.latency_s / float(m.opt.timestep))

@@ -15,6 +15,10 @@ command latency              20 to 40 ms         ALMotion's 20 ms cycle plus one
                              (1 to 2 ticks at    cycles (commands must reach the DCM more than one
                              50 Hz)              cycle ahead); a measured figure was not found
 servo stiffness (kp)         x0.7 to x1.3        assumed (the issue's range): gains not published
+leg servo stiffness          x0.35 to x1.0 of    the model's leg kp 60 is assumed; the one gain
+                             the model's 60      identified publicly (HULKs, NAO V6) is 21.1 =
+                             N m/rad, then the   x0.35: the range spans the two. Arms and head use
+                             x0.7-1.3 above      21.1 already
 servo lag (kv, damping)      x0.7 to x1.3        assumed, as stiffness
 hot joint                    p = 0.2 per joint;  Aldebaran: HOT starts reducing stiffness,
                              kp and torque limit VERY_HOT by over 30 %; thresholds unpublished
@@ -81,6 +85,7 @@ class RobotWorldRanges:
 
     latency_s: tuple[float, float] = (0.020, 0.040)
     stiffness_scale: tuple[float, float] = (0.7, 1.3)
+    leg_stiffness_scale: tuple[float, float] = (21.1 / 60.0, 1.0)
     lag_scale: tuple[float, float] = (0.7, 1.3)
     hot_probability: float = 0.2
     hot_scale: tuple[float, float] = (0.6, 0.9)
@@ -147,9 +152,15 @@ class RobotWorld:
 
     @classmethod
     def draw(
-        cls, rng: np.random.Generator, n_actuators: int, n_bodies: int, ranges: RobotWorldRanges
+        cls,
+        rng: np.random.Generator,
+        n_actuators: int,
+        n_bodies: int,
+        ranges: RobotWorldRanges,
+        leg: np.ndarray | None = None,
     ) -> RobotWorld:
-        """Draw every parameter from ``ranges`` with ``rng`` (always in the same order)."""
+        """Draw every parameter from ``ranges`` with ``rng`` (always in the same order);
+        ``leg`` (n_actuators,) bool marks the leg servos (``leg_stiffness_scale``)."""
         r = ranges
 
         def uni(bounds: tuple[float, float], size=None):
@@ -160,6 +171,9 @@ class RobotWorld:
 
         latency = float(uni(r.latency_s))
         stiffness = uni(r.stiffness_scale, n_actuators)
+        legs = uni(r.leg_stiffness_scale, n_actuators)
+        if leg is not None:
+            stiffness = np.where(leg, stiffness * legs, stiffness)
         lag = uni(r.lag_scale, n_actuators)
         hot = rng.random(n_actuators) < r.hot_probability
         hot_scale = np.where(hot, uni(r.hot_scale, n_actuators), 1.0)
