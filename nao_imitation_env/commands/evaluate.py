@@ -23,7 +23,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--speeds", default="1.0,1.5,2.0", help="comma-separated playback speeds (0.5 to 3)"
     )
     parser.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per take and speed")
-    parser.add_argument("--policy", default="none", help="'none' or an SB3 residual policy file")
+    parser.add_argument(
+        "--world", default="nominal", choices=("nominal", "robot"),
+        help="nominal: the model exactly; robot: latency, servo, mass, friction and sensor "
+        "errors drawn per seed (see transport/robot_world.py)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--policy", default="none", help="'none', a policy.npz (or its folder) or an SB3 model.zip"
+    )
     parser.add_argument(
         "--rate", type=float, default=50.0, choices=(50.0, 100.0), metavar="HZ",
         help="control rate: 50 (as ALMotion, default) or 100 (as the DCM)",
@@ -108,7 +115,7 @@ def main(args: argparse.Namespace) -> int:
 
         load_policy(args.policy)  # fail here, once, with a clear message
     out = Path(args.out)
-    config = EpisodeConfig(control_rate_hz=args.rate, settle_s=args.settle)
+    config = EpisodeConfig(control_rate_hz=args.rate, settle_s=args.settle, world=args.world)
     jobs = [
         EpisodeJob(str(take), speed, seed, args.policy, config, plot=not args.no_plots)
         for take in takes

@@ -42,7 +42,7 @@ push the reference out of it. **A zero action is exactly the analytic controller
 ``Box(-100, 100, (75,), float32)`` (entries clipped to +-100, NaN replaced by 0), from what the
 real robot measures and what the controller plans, never the simulator's ground truth, so a
 trained policy can run on the robot. Positions are in the support frame of the current tick, m.
-The table is in :mod:`nao_imitation_env.envs.observation`; in short:
+The table is in :mod:`nao_imitation_env.policy.observation`; in short:
 
 =====  ====  =====================================================================
 slice  size  content
@@ -87,7 +87,7 @@ not available): ``hand_error_mm``, ``foot_error_mm`` (swing foot, single support
 ``joint_rmse_deg``, ``com_error_mm``, ``zmp_margin_mm`` (the episode reports its minimum as
 ``zmp_margin_min_mm``); the episode so far:
 ``fell``, ``fall_time_s``, ``limit_violations``; and ``take`` (its name), ``speed``,
-``sim_seed``, ``reward_terms``, ``settling`` (the take has ended), and the feasibility
+``sim_seed``, ``world``, ``reward_terms``, ``settling`` (the take has ended), and the feasibility
 guard's ``swing_limited_s`` and ``guard_events`` so far. At the last step also
 ``episode_metrics``: the episode's full ``report.json`` record (``policy`` = ``"env"``), the
 same as ``run_episode`` gives; its ``step_ms_median`` and ``step_ms_p99`` are compute times,
@@ -98,9 +98,15 @@ episode-statistics wrappers own that key.)
 ``render_mode="rgb_array"``: the robot beside a stick figure of the human reference (MuJoCo
 offscreen; set ``MUJOCO_GL=egl`` or ``osmesa`` without a display), 480 x 640 x 3 uint8.
 
+## Worlds
+``world="nominal"`` (default) simulates the model exactly; ``world="robot"`` the robot-like
+world of :mod:`nao_imitation_env.transport.robot_world` (command latency, servo gains and lag,
+hot joints, masses and CoMs, floor friction, IMU and FSR errors, backlash, pushes), drawn from
+the episode's simulator seed. ``info["world"]`` names it.
+
 ## Arguments
 ``gymnasium.make("NaoImitation-v0", takes=None, speed_range=(1.0, 2.0), episode_config=None,
-reward_weights=None, render_mode=None)``, see :class:`NaoImitationEnv`.
+reward_weights=None, render_mode=None, world=None)``, see :class:`NaoImitationEnv`.
 
 ## Version history
 - v0: first version.
@@ -118,18 +124,19 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from nao_imitation_env.envs.observation import (
-    OBS_BOUND,
-    OBS_SIZE,
-    Observer,
-    residual_bound_m,
-    residual_from_action,
-)
-from nao_imitation_env.evaluation.episode import ClosedLoop, EpisodeConfig, _metric_targets
-from nao_imitation_env.evaluation.metrics import measured_support_polygon
+from nao_imitation_env.evaluation.episode import ClosedLoop, EpisodeConfig
+from nao_imitation_env.evaluation.metrics import TICK_METRIC_NAMES
+from nao_imitation_env.evaluation.policy import observe_loop, residual_bound_m
 from nao_imitation_env.evaluation.takes import TakeNotFoundError, bundled_takes, resolve_takes
 from nao_imitation_env.human.mvnx import read_mvnx, take_name
 from nao_imitation_env.human.source import MAX_SPEED, MIN_SPEED
+from nao_imitation_env.policy.observation import (
+    OBS_BOUND,
+    OBS_SIZE,
+    ComPreview,
+    Observer,
+    residual_from_action,
+)
 from nao_imitation_env.robot.model import NaoModel
 
 DEFAULT_REWARD_WEIGHTS = {"alive": 1.0, "track": 0.5, "balance": 0.5, "action": 0.1, "fall": 10.0}
@@ -137,15 +144,6 @@ DEFAULT_REWARD_WEIGHTS = {"alive": 1.0, "track": 0.5, "balance": 0.5, "action": 
 TRACK_SCALE_MM = 50.0
 #: CoP margin (mm) at which the balance term saturates at +-1.
 MARGIN_SCALE_MM = 30.0
-#: Per-tick metrics in ``info`` (DESIGN.md names; ``zmp_margin_mm`` is this tick's value of what
-#: the episode reports as ``zmp_margin_min_mm``). No timings: ``info`` is deterministic.
-TICK_METRIC_NAMES: tuple[str, ...] = (
-    "hand_error_mm",
-    "foot_error_mm",
-    "joint_rmse_deg",
-    "com_error_mm",
-    "zmp_margin_mm",
-)
 
 
 def default_takes() -> list[Path]:
@@ -173,6 +171,7 @@ class NaoImitationEnv(gym.Env):
         episode_config: simulation settings (perturbations, noise, control rate).
         reward_weights: overrides of DEFAULT_REWARD_WEIGHTS.
         render_mode: None or ``"rgb_array"``.
+        world: ``"nominal"`` or ``"robot"``; None keeps ``episode_config``'s (nominal by default).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
@@ -184,6 +183,7 @@ class NaoImitationEnv(gym.Env):
         episode_config: EpisodeConfig | None = None,
         reward_weights: dict[str, float] | None = None,
         render_mode: str | None = None,
+        world: str | None = None,
     ) -> None:
         lo, hi = (float(v) for v in speed_range)
         if not (MIN_SPEED <= lo <= hi <= MAX_SPEED):
@@ -195,6 +195,8 @@ class NaoImitationEnv(gym.Env):
             raise ValueError("no takes: bundled takes missing and none given")
         self.speed_range = (lo, hi)
         self.episode_config = episode_config or EpisodeConfig()
+        if world is not None:
+            self.episode_config = dataclasses.replace(self.episode_config, world=world)
         unknown = set(reward_weights or {}) - set(DEFAULT_REWARD_WEIGHTS)
         if unknown:
             raise ValueError(
@@ -211,7 +213,8 @@ class NaoImitationEnv(gym.Env):
         }
         self._nao = NaoModel.load()
         self._take_cache: dict[Path, Any] = {}
-        self._observer = Observer()
+        self._observer = Observer(1.0 / self.episode_config.control_rate_hz)
+        self._preview: ComPreview | None = None
         self.loop: ClosedLoop | None = None
         self._renderer = None
         self._figure = None
@@ -255,9 +258,12 @@ class NaoImitationEnv(gym.Env):
             self._take(path), speed, self._sim_seed, nao=self._nao, config=config
         )
         self.loop.reset()
+        self._observer.control_period_s = self.loop.sim.control_period_s
         self._observer.reset()
+        self._preview = ComPreview(self.loop.take)
         self._figure = None
-        return self._observer(self.loop), self._info(dict.fromkeys(TICK_METRIC_NAMES), {})
+        obs = observe_loop(self._observer, self.loop, self._preview)
+        return obs, self._info(dict.fromkeys(TICK_METRIC_NAMES), {})
 
     def step(self, action):
         """One control tick with ``action`` (2,) in [-1, 1] (clipped) as the CoM residual."""
@@ -265,9 +271,9 @@ class NaoImitationEnv(gym.Env):
         if loop is None:
             raise RuntimeError("reset() must be called before step()")
         a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
-        truth = loop.tick(residual_from_action(a, residual_bound_m(loop)))
-        obs = self._observer(loop)
-        tick = self._tick_metrics(truth)
+        loop.tick(residual_from_action(a, residual_bound_m(loop)))
+        obs = observe_loop(self._observer, loop, self._preview)
+        tick = dict(loop.metrics.tick)
         terminated = bool(loop.metrics.fell)
         truncated = not terminated and loop.done
         terms = self._reward_terms(tick, terminated, a)
@@ -312,39 +318,6 @@ class NaoImitationEnv(gym.Env):
             self._take_cache[path] = read_mvnx(path)
         return self._take_cache[path]
 
-    def _tick_metrics(self, truth) -> dict[str, Any]:
-        """This tick's values of the DESIGN.md metrics (None where not available)."""
-        loop = self.loop
-        last = loop.controller.last
-        targets = _metric_targets(last, loop.to_world)
-        out: dict[str, Any] = dict.fromkeys(TICK_METRIC_NAMES)
-        hands = targets.get("hand_targets_world_m")
-        if hands is not None:
-            err = np.linalg.norm(truth.hand_world_m - hands, axis=1)
-            err = err[np.isfinite(err)]
-            if err.size:
-                out["hand_error_mm"] = 1000.0 * float(err.mean())
-        swing = targets.get("swing_foot_target_world_m")
-        side = targets.get("swing_side")
-        if swing is not None and side in ("left", "right"):
-            sole = truth.sole_world_m[0 if side == "left" else 1]
-            err = float(np.linalg.norm(sole - swing))
-            out["foot_error_mm"] = 1000.0 * err if math.isfinite(err) else None
-        q_human = targets.get("q_human_rad")
-        if q_human is not None:
-            diff = truth.q_rad - np.asarray(q_human, dtype=float)
-            diff = diff[np.isfinite(diff)]
-            if diff.size:
-                out["joint_rmse_deg"] = math.degrees(math.sqrt(float(diff @ diff) / diff.size))
-        com_ref = targets.get("com_ref_world_m")
-        if com_ref is not None:
-            err = float(np.linalg.norm(truth.com_world_m[:2] - np.asarray(com_ref)[:2]))
-            out["com_error_mm"] = 1000.0 * err if math.isfinite(err) else None
-        polygon = measured_support_polygon(truth)
-        if polygon is not None and np.all(np.isfinite(truth.cop_world_m)):
-            out["zmp_margin_mm"] = 1000.0 * float(polygon.signed_distance(truth.cop_world_m))
-        return out
-
     def _reward_terms(self, tick: dict[str, Any], fell: bool, action: np.ndarray):
         """The weighted reward terms of the module docstring, from this tick's metrics."""
         w = self.reward_weights
@@ -370,6 +343,7 @@ class NaoImitationEnv(gym.Env):
             "take": take_name(self._take_path),
             "speed": self.loop.speed,
             "sim_seed": self._sim_seed,
+            "world": self.episode_config.world,
             "reward_terms": terms,
             "settling": self.loop.settling,
             **self.loop.controller.guard_report(),

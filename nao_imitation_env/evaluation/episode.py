@@ -50,6 +50,7 @@ from nao_imitation_env.transport.mujoco_sim import (
     Perturbations,
     SensorNoise,
 )
+from nao_imitation_env.transport.robot_world import RobotWorldRanges, check_world
 
 #: Entries of :meth:`EpisodeMetrics.result` that follow the report's fields as diagnostics.
 _DIAGNOSTICS = ("ticks", "fall_reason", "stance_slip_mm")
@@ -74,6 +75,8 @@ class EpisodeConfig:
             :meth:`Perturbations.evaluation`.
         noise: sensor noise; default :meth:`SensorNoise.small`.
         safety: the safety layer's margins and watchdog.
+        world: ``"nominal"`` (the model exactly) or ``"robot"`` (the robot-like world of
+            :mod:`nao_imitation_env.transport.robot_world`, drawn per seed).
     """
 
     control_rate_hz: float = 50.0
@@ -83,6 +86,10 @@ class EpisodeConfig:
     perturbations: Perturbations = field(default_factory=Perturbations.evaluation)
     noise: SensorNoise = field(default_factory=SensorNoise.small)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    world: str = "nominal"
+
+    def __post_init__(self) -> None:
+        check_world(self.world)
 
 
 def controller_frame_in_world(truth: GroundTruth) -> np.ndarray:
@@ -167,6 +174,7 @@ class ClosedLoop:
             seed=self.seed,
             perturbations=self.config.perturbations,
             noise=self.config.noise,
+            world=RobotWorldRanges() if self.config.world == "robot" else None,
         )
         self.controller = Controller(
             self.nao,
@@ -273,6 +281,8 @@ class ClosedLoop:
             **{k: metrics[k] for k in metrics if k not in _DIAGNOSTICS},
             "fall_reason": metrics["fall_reason"],
             "stance_slip_mm": metrics["stance_slip_mm"],
+            "world": self.config.world,
+            **({"robot_world": self.sim.world.summary()} if self.sim.world is not None else {}),
             "control_rate_hz": self.config.control_rate_hz,
             "settle_s": self.config.settle_s,
             **self.controller.guard_report(),

@@ -23,6 +23,10 @@ computes, over the ticks from the start of the take until the end or the fall:
 - ``limit_violations``: commands sent outside a joint's position limits or moving faster than
   its velocity limit from the previous command (see :func:`command_within_limits`).
 
+Each :meth:`EpisodeMetrics.add` also leaves that tick's values in :attr:`EpisodeMetrics.tick`
+(TICK_METRIC_NAMES: hand, swing foot, joint and CoM errors, and ``zmp_margin_mm``, the CoP's
+margin of this tick), which the Gymnasium environment reports and rewards.
+
 Ticks after a fall are ignored: errors describe the tracking while the robot was up. Ticks of
 the settle time after the take (``settling=True``: the robot holds the take's last frame) count
 for ``fell``, ``limit_violations``, ``zmp_margin_min_mm`` and ``stance_slip_mm``, not for the
@@ -38,7 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from nao_imitation_env.balance.support_polygon import SupportPolygon, convex_hull
+from nao_imitation_env.balance.errors import BalanceInputError
+from nao_imitation_env.balance.support_polygon import SupportPolygon
 from nao_imitation_env.control.safety import command_within_limits
 from nao_imitation_env.evaluation.report import EPISODE_FIELDS
 from nao_imitation_env.robot.standing import FALL_TILT_DEG, FALL_TORSO_HEIGHT_M
@@ -49,6 +54,16 @@ from nao_imitation_env.transport.mujoco_sim import GroundTruth
 FALL_HEIGHT_M = FALL_TORSO_HEIGHT_M
 #: A foot carrying at least this normal force (N, ~2% of NAO's weight) supports the robot.
 FOOT_LOADED_N = 1.0
+
+#: Per-tick metrics (DESIGN.md names; ``zmp_margin_mm`` is this tick's value of what the episode
+#: reports as ``zmp_margin_min_mm``). No timings: they are deterministic.
+TICK_METRIC_NAMES: tuple[str, ...] = (
+    "hand_error_mm",
+    "foot_error_mm",
+    "joint_rmse_deg",
+    "com_error_mm",
+    "zmp_margin_mm",
+)
 
 #: The per-episode metric names, in report order (report.json's fields without the episode's
 #: identity and duration).
@@ -75,9 +90,10 @@ def measured_support_polygon(truth: GroundTruth) -> SupportPolygon | None:
     if not np.any(loaded):
         return None
     corners = truth.sole_corners_world_m[loaded].reshape(-1, 2)
-    if convex_hull(corners).shape[0] < 3:
+    try:
+        return SupportPolygon(corners, frame="world")
+    except BalanceInputError:  # the corners are collinear (a foot on its edge): no polygon
         return None
-    return SupportPolygon(corners, frame="world")
 
 
 @dataclass
@@ -149,6 +165,8 @@ class EpisodeMetrics:
         self._anchor_xy_m: list[np.ndarray | None] = [None, None]
         self._slip_max_m = 0.0
         self._step_ms: list[float] = []
+        #: This tick's values of TICK_METRIC_NAMES (None where not available).
+        self.tick: dict[str, float | None] = dict.fromkeys(TICK_METRIC_NAMES)
 
     def add(
         self,
@@ -182,6 +200,8 @@ class EpisodeMetrics:
         """
         if self.fell:
             return True
+        tick = dict.fromkeys(TICK_METRIC_NAMES)
+        self.tick = tick
         self.ticks += 1
         self.last_time_s = truth.time_s
         t_rel = truth.time_s - self.start_time_s
@@ -189,32 +209,42 @@ class EpisodeMetrics:
             if not command_within_limits(q_cmd_rad, self._prev_cmd, self.control_period_s):
                 self.limit_violations += 1
             self._prev_cmd = np.array(q_cmd_rad, dtype=float)
-        if settling:
-            step_ms = hand_targets_world_m = swing_foot_target_world_m = q_human_rad = None
-        if step_ms is not None and math.isfinite(step_ms):
+        # Settle ticks count for falls, limits and the CoP margin, not for the errors or the
+        # step times; this tick's values (``tick``) are reported all the same.
+        track = not settling
+        if step_ms is not None and math.isfinite(step_ms) and track:
             self._step_ms.append(float(step_ms))
 
         if hand_targets_world_m is not None:
             err = np.linalg.norm(truth.hand_world_m - np.asarray(hand_targets_world_m), axis=1)
             err = err[np.isfinite(err)]
-            self._hand_sum_m += float(err.sum())
-            self._hand_n += err.size
+            if track:
+                self._hand_sum_m += float(err.sum())
+                self._hand_n += err.size
+            if err.size:
+                tick["hand_error_mm"] = 1000.0 * float(err.mean())
         if swing_foot_target_world_m is not None and swing_side in ("left", "right"):
             sole = truth.sole_world_m[0 if swing_side == "left" else 1]
             err = float(np.linalg.norm(sole - np.asarray(swing_foot_target_world_m)))
-            if math.isfinite(err):
+            tick["foot_error_mm"] = 1000.0 * err if math.isfinite(err) else None
+            if math.isfinite(err) and track:
                 self._foot_sum_m += err
                 self._foot_n += 1
         if q_human_rad is not None:
             diff = truth.q_rad - np.asarray(q_human_rad, dtype=float)
             diff = diff[np.isfinite(diff)]
-            self._joint_sq_sum_rad2 += float(diff @ diff)
-            self._joint_n += diff.size
+            sq = float(diff @ diff)
+            if track:
+                self._joint_sq_sum_rad2 += sq
+                self._joint_n += diff.size
+            if diff.size:
+                tick["joint_rmse_deg"] = math.degrees(math.sqrt(sq / diff.size))
         com_ref_xy = _NAN2
         if com_ref_world_m is not None:
             com_ref_xy = np.asarray(com_ref_world_m, dtype=float)[:2]
             err = float(np.linalg.norm(truth.com_world_m[:2] - com_ref_xy))
-            if math.isfinite(err) and not settling:
+            tick["com_error_mm"] = 1000.0 * err if math.isfinite(err) else None
+            if math.isfinite(err) and track:
                 self._com_sum_m += err
                 self._com_n += 1
 
@@ -222,6 +252,7 @@ class EpisodeMetrics:
         if polygon is not None and np.all(np.isfinite(truth.cop_world_m)):
             margin = float(polygon.signed_distance(truth.cop_world_m))
             self._zmp_min_m = min(self._zmp_min_m, margin)
+            tick["zmp_margin_mm"] = 1000.0 * margin
         for k in range(2):
             if truth.foot_force_n[k] < FOOT_LOADED_N:
                 self._anchor_xy_m[k] = None

@@ -15,7 +15,6 @@ import logging
 import signal
 import threading
 from collections.abc import Iterator, Sequence
-from pathlib import Path
 
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.evaluation.job import EpisodeJob, error_row, run_job
@@ -132,7 +131,9 @@ def _policy_bytes(name: str):
     """The policy file's bytes in the object store (a missing file is the worker's error)."""
     import ray
 
+    from nao_imitation_env.policy.runner import policy_file
+
     try:
-        return ray.put(Path(name).read_bytes())
+        return ray.put(policy_file(name).read_bytes())
     except OSError:
         return None

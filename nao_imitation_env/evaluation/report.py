@@ -6,7 +6,8 @@ metrics; None/null where a metric had no data) and may carry diagnostics after t
 (``fall_reason``, ``ticks``, safety counters, the key fields of a sweep). An episode that could
 not run (unreadable take, an exception) carries ID_FIELDS and ``error``, one line naming the
 file, what and where. ``not_run`` lists the episodes a sweep did not finish (Ctrl-C, a dead
-worker): ID_FIELDS and ``reason``. The summary has the totals and, per playback speed
+worker): ID_FIELDS and ``reason``. The summary has the totals, the ``world`` the episodes
+ran in (``nominal``, ``robot``, or both joined by a comma) and, per playback speed
 (``by_speed``, ascending), the episode count, errored episodes (``errors``), falls,
 ``fall_rate`` = falls / episodes that ran, and the mean of each error metric over the episodes
 that have it (the minimum for ``zmp_margin_min_mm``, the maximum for ``step_ms_p99``, the sum
@@ -147,6 +148,7 @@ def summarize(
         "limit_violations": overall["limit_violations"],
         "takes": sorted({e["take"] for e in episodes}),
         "policies": sorted({e["policy"] for e in episodes}),
+        "world": ",".join(sorted({e.get("world", "nominal") for e in episodes})),
         "by_speed": by_speed,
         "settle_s": _settle_s(episodes),
     }
@@ -247,7 +249,8 @@ def markdown(
         "# nao-imitation evaluation",
         "",
         f"{summary['episodes']} episodes: {len(summary['takes'])} takes "
-        f"({', '.join(summary['takes'])}), policy {', '.join(summary['policies'])}. "
+        f"({', '.join(summary['takes'])}), policy {', '.join(summary['policies'])}, "
+        f"world {summary.get('world', 'nominal')}. "
         f"Falls: {summary['falls']} (fall rate {_fmt(summary['fall_rate'], 2)}). "
         f"Limit violations: {summary['limit_violations']}. "
         f"Errors: {summary['errors']} (episodes that could not run). "
