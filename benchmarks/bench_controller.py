@@ -30,27 +30,8 @@ from nao_imitation_env.hqp import WeightedQP
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.human.source import TakeSource
 from nao_imitation_env.policy.mlp import MlpPolicy
-from nao_imitation_env.policy.observation import OBS_SIZE, OBSERVATION_LAYOUT, ComPreview, Observer
+from nao_imitation_env.policy.observation import ComPreview, Observer
 from nao_imitation_env.robot.model import NaoModel
-
-
-def random_mlp(hidden: tuple[int, ...] = (64, 64), seed: int = 0) -> MlpPolicy:
-    """A policy.npz-shaped MLP with random weights (tanh, clipped mean)."""
-    rng = np.random.default_rng(seed)
-    sizes = (OBS_SIZE, *hidden, 2)
-    arrays = {
-        "layout": np.array(OBSERVATION_LAYOUT),
-        "activation": np.array("tanh"),
-        "squash": np.array("clip"),
-        "obs_mean": np.zeros(OBS_SIZE),
-        "obs_std": np.ones(OBS_SIZE),
-        "obs_clip": np.array(np.inf),
-        "action_scale": np.full(2, 0.02),
-    }
-    for k, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
-        arrays[f"w{k}"] = rng.normal(0.0, 1.0 / np.sqrt(n_in), (n_out, n_in))
-        arrays[f"b{k}"] = np.zeros(n_out)
-    return MlpPolicy(arrays, "random 64-64")
 
 
 def stats(label: str, seconds: list[float], base: float | None = None) -> float:
@@ -67,7 +48,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--policy", type=Path, default=None, help="a policy.npz to time")
     args = parser.parse_args()
-    mlp = MlpPolicy.load(args.policy) if args.policy else random_mlp()
+    mlp = MlpPolicy.load(args.policy) if args.policy else MlpPolicy.random()
     nao = NaoModel.load()
     take = read_mvnx(args.take)
     step, hqp, weighted, observe, forward = [], [], [], [], []

@@ -23,6 +23,7 @@ from nao_imitation_env.evaluation.local_backend import LocalBackend
 from nao_imitation_env.evaluation.ray_backend import RayBackend
 from nao_imitation_env.evaluation.report import build_report, load_report
 from nao_imitation_env.evaluation.sweep import run_sweep
+from nao_imitation_env.policy.mlp import MlpPolicy
 
 TIMING = ("step_ms_median", "step_ms_p99")
 
@@ -81,13 +82,14 @@ def without_timing(value):
 
 def test_ray_report_equals_local_report(ray_address, real_takes_dir, truncated, tmp_path):
     meri = str(real_takes_dir / "Meri-020.mvnx")
+    policy = MlpPolicy.random().save(tmp_path / "policy")  # a policy.npz folder
     jobs = [
         EpisodeJob(meri, 1.0, 0, plot=True),
         EpisodeJob(meri, 2.0, 1, plot=True),
         EpisodeJob(str(DEMO / "single_leg_stance_left.mvnx"), 3.0, 0),
         EpisodeJob(str(truncated), 1.0, 0),
         # Workers load the policy from its bytes in the object store (Ray) or the file (local).
-        EpisodeJob(meri, 1.5, 0, policy=str(PROJECT_ROOT / "policies/ppo_bundled_fast/model.zip")),
+        EpisodeJob(meri, 1.5, 0, policy=str(policy)),
     ]
     reports = {}
     for name, backend in (("local", LocalBackend(2)), ("ray", RayBackend())):

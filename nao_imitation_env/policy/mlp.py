@@ -62,6 +62,29 @@ class MlpPolicy:
         ]
 
     @classmethod
+    def random(
+        cls, hidden: tuple[int, ...] = (64, 64), seed: int = 0, action_scale_m: float = 0.02
+    ) -> MlpPolicy:
+        """A policy of this layout with random weights (tanh layers, clipped output, weights
+        ``N(0, 1 / fan_in)``, no normalisation): what a trained policy costs per tick, and a
+        valid file for tests of the loading and running paths."""
+        rng = np.random.default_rng(seed)
+        sizes = (OBS_SIZE, *hidden, ACTION_SIZE)
+        arrays = {
+            "layout": np.array(OBSERVATION_LAYOUT),
+            "activation": np.array("tanh"),
+            "squash": np.array("clip"),
+            "obs_mean": np.zeros(OBS_SIZE),
+            "obs_std": np.ones(OBS_SIZE),
+            "obs_clip": np.array(np.inf),
+            "action_scale": np.full(ACTION_SIZE, action_scale_m),
+        }
+        for k, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+            arrays[f"w{k}"] = rng.normal(0.0, 1.0 / np.sqrt(n_in), (n_out, n_in))
+            arrays[f"b{k}"] = np.zeros(n_out)
+        return cls(arrays, "random " + "-".join(str(h) for h in hidden))
+
+    @classmethod
     def load(cls, path: str | os.PathLike, data: bytes | None = None) -> MlpPolicy:
         """Read ``policy.npz`` (or the folder holding it); :class:`PolicyError` if it is not a
         valid policy for this observation layout. ``data``: the file's bytes, read elsewhere (a
