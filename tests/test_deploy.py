@@ -34,15 +34,16 @@ PERIOD_S = 0.02
 
 
 class Command:
-    """``nao-imitate ARGS`` in a child process; stderr lines collected with their times."""
+    """``nao-imitate ARGS`` in a child process; stderr lines collected with their times.
+    ``launcher``: the Python arguments that run the CLI (default ``-m nao_imitation_env.cli``)."""
 
-    def __init__(self, *args: str) -> None:
+    def __init__(self, *args: str, launcher: tuple[str, ...] = ("-m", "nao_imitation_env.cli")):
         env = dict(os.environ, QI_LOG_LEVEL="silent", PYTHONUNBUFFERED="1")
         env["PYTHONPATH"] = os.pathsep.join(
             p for p in (str(PROJECT_ROOT), env.get("PYTHONPATH", "")) if p
         )
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "nao_imitation_env.cli", *args],
+            [sys.executable, *launcher, *args],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             env=env,

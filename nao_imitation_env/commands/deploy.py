@@ -1,7 +1,9 @@
 """``nao-imitate deploy``: drive a NAO over NAOqi from the live MVN stream (or a take).
 
 The robot is woken and its stiffness ramped up; it moves slowly to ``stand``; once the stream
-has shown a person in N-pose for a second, it engages onto the person's pose and imitates. A
+has shown a person in N-pose for a second, it engages onto the person's pose and imitates (with
+``--policy``, the trained residual corrects the CoM reference; a bad file is refused before
+the robot is touched). A
 stream silent for 0.2 s holds the robot, for 2 s sends it back to ``stand``; Ctrl-C (or SIGTERM)
 holds, returns to ``stand``, then puts the robot to rest. See README "Deploy to a NAO".
 """
@@ -46,6 +48,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--record", metavar="DIR", help="keep the session: DIR/human.mvnx, robot.npz, session.json"
     )
     parser.add_argument(
+        "--policy", metavar="PATH",
+        help="residual policy: a policy.npz (or its folder; numpy, no torch) or an SB3 model.zip "
+        "(default: none, the analytic controller)",
+    )  # fmt: skip
+    parser.add_argument(
         "--allow-sender", action="append", metavar="ADDR",
         help="accept the stream only from this host (repeatable; default: any)",
     )  # fmt: skip
@@ -79,5 +86,6 @@ def main(args: argparse.Namespace) -> int:
         as_json=args.json,
         dry_run=args.dry_run,
         stream_timeout_s=args.stream_timeout,
+        policy_path=args.policy,
     )
     return exit_status(record)

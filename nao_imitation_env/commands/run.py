@@ -130,12 +130,13 @@ def main(args: argparse.Namespace) -> int:
         if getattr(args, name) is not None:
             raise NaoImitationError(f"--{name.replace('_', '-')} needs --listen")
 
-    from nao_imitation_env.evaluation.episode import EpisodeConfig, RealTimePacer, run_episode
+    from nao_imitation_env.evaluation.episode import EpisodeConfig, run_episode
     from nao_imitation_env.evaluation.takes import DEFAULT_TAKE, resolve_takes
+    from nao_imitation_env.realtime.scheduler import FixedRateScheduler
 
     take = resolve_takes([args.take or DEFAULT_TAKE])[0]
     policy = None if args.policy == "none" else args.policy
-    hooks = _Hooks(video_path=args.video, viewer=args.viewer, pacer_cls=RealTimePacer)
+    hooks = _Hooks(video_path=args.video, viewer=args.viewer, pacer_cls=FixedRateScheduler)
     try:
         config = EpisodeConfig(control_rate_hz=args.rate, settle_s=args.settle, world=args.world)
         record = run_episode(take, args.speed, args.seed, policy, config=config, on_tick=hooks)
@@ -279,8 +280,6 @@ def _main_live(args: argparse.Namespace) -> int:
 
     if args.take is not None:
         raise NaoImitationError("give a TAKE or --listen, not both")
-    if args.policy != "none":
-        raise NaoImitationError("--policy is not available with --listen yet")
     from nao_imitation_env.transport.mujoco_sim import MujocoTransport
 
     viewer = _Hooks(video_path=None, viewer=args.viewer, pacer_cls=_NoPacer)
@@ -302,6 +301,7 @@ def _main_live(args: argparse.Namespace) -> int:
             allow_senders=args.allow_sender,
             as_json=args.json,
             on_tick=on_tick,
+            policy_path=None if args.policy == "none" else args.policy,
         )
     finally:
         viewer.close()

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 import os
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -361,19 +360,3 @@ def run_episode(
         return record
     finally:
         loop.close()
-
-
-class RealTimePacer:
-    """Sleeps so that ticks of period ``period_s`` take at least real time (for a viewer)."""
-
-    def __init__(self, period_s: float) -> None:
-        self.period_s = period_s
-        self._next = time.perf_counter()
-
-    def wait(self) -> None:
-        self._next += self.period_s
-        delay = self._next - time.perf_counter()
-        if delay > 0:
-            time.sleep(delay)
-        else:
-            self._next = time.perf_counter()  # fell behind: do not try to catch up

@@ -42,6 +42,7 @@ from nao_imitation_env.control.geometry import tilt_rad
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.realtime.live_source import LivePose, RealtimeSource
 from nao_imitation_env.realtime.metrics import MeasuredHands, SessionStats
+from nao_imitation_env.realtime.residual import LivePolicy
 from nao_imitation_env.realtime.scheduler import FixedRateScheduler
 from nao_imitation_env.realtime.standby import StandReturn
 from nao_imitation_env.transport.base import Transport
@@ -123,6 +124,7 @@ class TickRecord:
     stream_age_s: float
     latency_s: float | None
     support_phase: int
+    residual_com_m: np.ndarray | None
     stages_s: dict[str, float]
     tick_s: float
 
@@ -138,9 +140,10 @@ class RealtimeLoop:
         recorder: optional :class:`~.recording.SessionRecorder`; gets every tick.
         status: called with a status line about every ``status_period_s``.
         on_tick: called after every tick with this loop (viewer, video).
-        residual: optional residual policy, ``residual(state, info) -> (2,) m or None`` with
-            ``info`` the controller's last :class:`~nao_imitation_env.control.StepInfo` (None
-            right after a (re)engagement); its output goes to ``Controller.step``.
+        policy: optional residual policy (:class:`~.residual.LivePolicy`): reset at every
+            (re)engagement; each imitating tick its ``residual(state, info, frame) -> (2,) m``,
+            with ``info`` the controller's last step (None right after a (re)engagement), goes
+            to ``Controller.step`` as ``residual_com_m``.
         clock: monotonic seconds.
     """
 
@@ -154,10 +157,10 @@ class RealtimeLoop:
         recorder=None,
         status: Callable[[str], None] | None = None,
         on_tick: Callable[[RealtimeLoop], None] | None = None,
-        residual: Callable[[Any, Any], np.ndarray | None] | None = None,
+        policy: LivePolicy | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self.residual = residual
+        self.policy = policy
         self.transport = transport
         self.controller = controller
         self.source = source
@@ -269,7 +272,7 @@ class RealtimeLoop:
             return self._stop_reason
 
         self._measure_hands(state)
-        command, used = self._command(state, pose, fresh, now)
+        command, used, residual = self._command(state, pose, fresh, now)
         t3 = clock()
         self.transport.send(command)
         t4 = clock()
@@ -303,6 +306,7 @@ class RealtimeLoop:
             stream_age_s=age,
             latency_s=latency,
             support_phase=-1 if info is None else int(info.support_phase),
+            residual_com_m=residual,
             stages_s=stages,
             tick_s=t5 - t0,
         )
@@ -318,8 +322,9 @@ class RealtimeLoop:
         return self._check_stop(now)
 
     def _command(self, state, pose: LivePose | None, fresh: bool, now: float):
-        """The tick's command and the pose it imitates (None in standby): the mode switches
-        of the module docstring, then the controller or the stand return."""
+        """The tick's command, the pose it imitates and the policy's residual (None, None in
+        standby): the mode switches of the module docstring, then the controller or the stand
+        return."""
         cfg = self.config
         if self.stopping and not self._stop_started:  # the safe stop: hold, then stand
             self._stop_started = True
@@ -331,16 +336,18 @@ class RealtimeLoop:
                 self.controller.reset(state, self._last_cmd, calibration)
                 self.mode = Mode.IMITATING
                 self._imitated_ticks = 0
+                if self.policy is not None:
+                    self.policy.reset()
         elif self.mode == Mode.IMITATING and not fresh:  # stale: hold, stand at stand_after_s
             self.stand.start(self._last_cmd, now, cfg.stand_after_s - cfg.stale_s)
             self.mode = Mode.STANDBY
         if self.mode == Mode.STANDBY:
-            return self.stand.step(now), None
+            return self.stand.step(now), None, None
         residual = None
-        if self.residual is not None:
-            residual = self.residual(state, self.controller.last)
+        if self.policy is not None:
+            residual = self.policy.residual(state, self.controller.last, pose.frame)
         self._imitated_ticks += 1
-        return self.controller.step(pose.frame, state, residual_com_m=residual), pose
+        return self.controller.step(pose.frame, state, residual_com_m=residual), pose, residual
 
     def _check_stop(self, now: float) -> str | None:
         cfg = self.config
@@ -428,6 +435,7 @@ class RealtimeLoop:
             "duration_s": self.stopped_at_s - self.start_s,
             "stopped_at_monotonic_s": self.stopped_at_s,
             "dry_run": self.config.dry_run,
+            "policy": "none" if self.policy is None else self.policy.name,
             "error": error,
             "warnings": self.warnings,
             "transport_close": closed,

@@ -9,7 +9,9 @@
   ``torso_quat_wxyz`` (ticks, 4), ``gyro_rad_s``, ``accel_m_s2`` (ticks, 3), ``fsr_left_n``,
   ``fsr_right_n`` (ticks, 4), ``q_cmd_rad`` (ticks, 24), ``stiffness``, ``stream_age_s`` (inf
   before any pose), ``latency_s`` (NaN when no new pose was used), ``human_sample`` (-1: none),
-  ``support_phase`` (-1 standby), ``tick_s`` and per-stage times ``stage_<name>_s``.
+  ``support_phase`` (-1 standby), ``residual_com_m`` (ticks, 2: the policy's residual CoM
+  offset, support frame, m; NaN without one or in standby), ``tick_s`` and per-stage times
+  ``stage_<name>_s``.
 * ``session.json``: ``{"status": "running" | "finished", "record": {...}}``; the final record
   of the session once it has stopped.
 
@@ -54,6 +56,7 @@ _FIELDS = (
     "latency_s",
     "human_sample",
     "support_phase",
+    "residual_com_m",
     "tick_s",
 )
 
@@ -76,6 +79,9 @@ def _row(record) -> dict[str, Any]:
         "latency_s": np.nan if record.latency_s is None else record.latency_s,
         "human_sample": -1 if record.pose is None else int(record.pose.frame.sample),
         "support_phase": record.support_phase,
+        "residual_com_m": np.full(2, np.nan)
+        if record.residual_com_m is None
+        else record.residual_com_m,
         "tick_s": record.tick_s,
     }
     for name, value in record.stages_s.items():

@@ -20,6 +20,7 @@ from nao_imitation_env.human.source import MAX_SPEED, MIN_SPEED
 from nao_imitation_env.realtime.live_source import LiveSource, TakeReplay
 from nao_imitation_env.realtime.loop import FAULTS, LoopConfig, RealtimeLoop
 from nao_imitation_env.realtime.recording import SessionRecorder
+from nao_imitation_env.realtime.residual import LivePolicy
 from nao_imitation_env.robot.model import NaoModel
 
 
@@ -98,6 +99,7 @@ def format_session(record: dict[str, Any]) -> str:
         f"  hand error         {hand} (measured joints)",
         f"  limit violations   {record['limit_violations']}",
         f"  fell               {record['fell']}",
+        f"  policy             {record['policy']}",
     ]
     if record.get("transport_close"):
         lines.append(f"  robot              {record['transport_close']}")
@@ -122,15 +124,25 @@ def build_and_run(
     dry_run: bool = False,
     stream_timeout_s: float = 10.0,
     on_tick: Callable[[RealtimeLoop], None] | None = None,
+    policy_path: str | None = None,
 ) -> dict[str, Any]:
     """Build model, controller, source (``listen`` address or ``take_path``), recorder and
-    transport (``make_transport(nao)``, connected if it has ``connect``), run the loop with the
-    stop signals, print the record (JSON on stdout with ``as_json``, else text) and a line on
-    stderr for a stop that was not clean; return the record."""
+    transport (``make_transport(nao)``, connected if it has ``connect``) and the residual policy
+    (``policy_path``, loaded before anything else is touched), run the loop with the stop
+    signals, print the record (JSON on stdout with ``as_json``, else text) and a line on stderr
+    for a stop that was not clean; return the record."""
     from nao_imitation_env.control.controller import Controller, ControllerConfig
 
     if seconds is not None and not (math.isfinite(seconds) and seconds > 0.0):
         raise NaoImitationError(f"--seconds {seconds}: must be a positive number")
+    controller_config = ControllerConfig(control_rate_hz=rate_hz)
+    runner = None
+    if policy_path is not None:
+        from nao_imitation_env.policy.runner import load_runner
+
+        bound_m = controller_config.balance.residual_bound_m
+        runner = load_runner(policy_path, 1.0 / rate_hz, bound_m)
+        print_status(f"policy {runner.name}")
     nao = NaoModel.load()
     recorder = None
     if record_dir is not None:
@@ -143,19 +155,20 @@ def build_and_run(
 
             if not MIN_SPEED <= speed <= MAX_SPEED:
                 raise NaoImitationError(f"--speed {speed}: must be in {MIN_SPEED}..{MAX_SPEED}")
-            source = TakeReplay(
-                read_mvnx(take_path), speed, period_s=1.0 / rate_hz, on_pose=on_pose
-            )
+            take = read_mvnx(take_path)
+            source = TakeReplay(take, speed, period_s=1.0 / rate_hz, on_pose=on_pose)
+            policy = None if runner is None else LivePolicy(runner, speed, take)
         else:
             what = "--source" if listen.startswith("udp://") else "--listen"
             host, port = parse_listen_address(listen, what)
             source = LiveSource(host, port, senders=allow_senders, on_pose=on_pose)
+            policy = None if runner is None else LivePolicy(runner)
             print_status(f"listening for the MVN stream on UDP {host}:{source.address[1]}")
         transport = make_transport(nao)
         if hasattr(transport, "connect"):
             print_status(f"connecting to {getattr(transport, 'url', 'the robot')}")
             transport.connect()
-        controller = Controller(nao, ControllerConfig(control_rate_hz=rate_hz))
+        controller = Controller(nao, controller_config)
         config = LoopConfig(duration_s=seconds, dry_run=dry_run, lost_after_s=stream_timeout_s)
         loop = RealtimeLoop(
             transport,
@@ -165,6 +178,7 @@ def build_and_run(
             recorder=recorder,
             status=print_status,
             on_tick=on_tick,
+            policy=policy,
         )
         transport = None  # the loop closes it
         record = run_session(loop)
