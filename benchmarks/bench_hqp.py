@@ -3,7 +3,7 @@
 The stack is the imitation hierarchy of DESIGN.md (six levels: hard limits, coupling and support
 feet; balance; feet and base; hands and head; joint tracking; regularisation) on NAO
 (``models/nao_v5.xml``, nv = 30) or, with ``--robot sample``, on pinocchio's sample humanoid
-(nv = 34). Targets come from :class:`~nao_imitation_env.hqp.scenario.ScriptedMotion`: stepping
+(nv = 34). Targets come from :class:`~nao_imitation_env.control.scenario.ScriptedMotion`: stepping
 in place with the hands looping, the head turning and the joint targets swaying, at 50 Hz.
 
 Every tick both solvers see the same configuration and targets: the strict hierarchy
@@ -25,8 +25,8 @@ import time
 
 import numpy as np
 
+from nao_imitation_env.control.scenario import ScriptedMotion, nao_setup, sample_humanoid_setup
 from nao_imitation_env.hqp import HierarchicalQP
-from nao_imitation_env.hqp.scenario import ScriptedMotion, nao_setup, sample_humanoid_setup
 from nao_imitation_env.hqp.weighted import WeightedQP
 
 DT_S = 0.02

@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import LinearConstraint, minimize
 
+from nao_imitation_env.control.scenario import nao_setup, sample_humanoid_setup
 from nao_imitation_env.hqp import (
     FrameTask,
     HierarchicalQP,
@@ -26,7 +27,6 @@ from nao_imitation_env.hqp import (
     Level,
     Task,
 )
-from nao_imitation_env.hqp.scenario import nao_setup, sample_humanoid_setup
 from nao_imitation_env.hqp.stacking import StackedLevel
 from nao_imitation_env.hqp.task import BoxConstraint
 from nao_imitation_env.hqp.weighted import WeightedQP

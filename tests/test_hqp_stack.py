@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nao_imitation_env.control.scenario import ScriptedMotion, nao_setup, sample_humanoid_setup
 from nao_imitation_env.hqp import HierarchicalQP, KinematicState
-from nao_imitation_env.hqp.scenario import ScriptedMotion, nao_setup, sample_humanoid_setup
 
 DT = 0.02
 

@@ -13,6 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from nao_imitation_env.control.scenario import nao_setup, sample_humanoid_setup
 from nao_imitation_env.hqp import (
     ComPolygonConstraint,
     ComTask,
@@ -31,7 +32,6 @@ from nao_imitation_env.hqp import (
     UnknownJointError,
     halfspaces_from_vertices,
 )
-from nao_imitation_env.hqp.scenario import nao_setup, sample_humanoid_setup
 
 EPS = 1e-6
 DT = 0.02

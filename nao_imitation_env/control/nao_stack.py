@@ -2,7 +2,7 @@
 
 One place for the NAO-specific arguments of
 :func:`~nao_imitation_env.hqp.build_imitation_stack`, shared by the controller and
-:func:`nao_imitation_env.hqp.scenario.nao_setup`.
+:func:`nao_imitation_env.control.scenario.nao_setup`.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ Tasks (equalities, ``min ||W (J v - e)||^2``): :class:`FrameTask`, :class:`ComTa
 :class:`ComPolygonConstraint`, :class:`JointPositionLimit`, :class:`JointVelocityLimit`.
 Group them in :class:`Level` objects, highest priority first, and solve each control tick with
 :class:`HierarchicalQP`; :func:`build_imitation_stack` assembles the levels of DESIGN.md and
-:mod:`nao_imitation_env.hqp.scenario` shows a controller feeding it. :class:`WeightedQP` is the
+:mod:`nao_imitation_env.control.scenario` shows a controller feeding it. :class:`WeightedQP` is the
 single weighted QP over the same levels (the baseline of ``benchmarks/bench_hqp.py``).
 
 Example::

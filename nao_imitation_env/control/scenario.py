@@ -16,12 +16,15 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from nao_imitation_env.control.nao_stack import build_nao_stack
 from nao_imitation_env.hqp.imitation_stack import (
     ImitationStack,
     SupportPhase,
     build_imitation_stack,
 )
 from nao_imitation_env.hqp.state import KinematicState
+from nao_imitation_env.robot import NaoModel
+from nao_imitation_env.robot import constants as nao
 
 
 @dataclass
@@ -57,11 +60,6 @@ class StackSetup:
 
 def nao_setup(position_margin_rad: float = 0.02) -> StackSetup:
     """NAO V5 in its ``stand`` keyframe, with its velocity limits and the HipYawPitch coupling."""
-    # Imported here: the control package builds on this one.
-    from nao_imitation_env.control.nao_stack import build_nao_stack
-    from nao_imitation_env.robot import NaoModel
-    from nao_imitation_env.robot import constants as nao
-
     robot = NaoModel.load()
     stack = build_nao_stack(
         robot, tracked_joints=nao.JOINT_NAMES, position_margin_rad=position_margin_rad
