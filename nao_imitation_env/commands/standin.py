@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
+import sys
 import threading
+from typing import NoReturn
 
 HELP = (
     "serve a stand-in NAO over libqi (ALMotion, ALMemory; MuJoCo in real time behind them) so "
@@ -20,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--viewer", action="store_true", help="show the simulation (a display)")
 
 
-def main(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> NoReturn:
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.standin.server import StandinServer
 
@@ -37,4 +40,8 @@ def main(args: argparse.Namespace) -> int:
     finally:
         server.close()
     print("standin: stopped", flush=True)
-    return 0
+    sys.stderr.flush()
+    # Everything is closed and flushed. Leave without the interpreter's finalisation: libqi's
+    # threads, destroyed at exit, can abort the process ("terminate called without an active
+    # exception"), which would turn a clean stop into a crash for whoever supervises it.
+    os._exit(0)

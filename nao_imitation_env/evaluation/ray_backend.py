@@ -66,6 +66,8 @@ class RayBackend:
         try:
             ray.init(
                 address=self.address or "local",  # "local": a new instance, not `ray start`'s
+                # A local instance stays on loopback (no traffic on the machine's interfaces).
+                _node_ip_address=None if self.address else "127.0.0.1",
                 num_cpus=None if self.address else self.num_cpus,
                 include_dashboard=False if not self.address else None,
                 log_to_driver=False,
@@ -121,10 +123,13 @@ class RayBackend:
                     else:
                         yield Result(i, row, png)
         finally:
-            for ref in pending:  # Ctrl-C or the consumer stopped
-                ray.cancel(ref, force=True)
             if connected:
+                # Ctrl-C or the consumer stopped: ending the job stops its unfinished tasks. (A
+                # forced cancel of a task that is just finishing can abort Ray's core worker.)
                 ray.shutdown()
+            else:
+                for ref in pending:
+                    ray.cancel(ref)
 
 
 def _policy_bytes(name: str):
