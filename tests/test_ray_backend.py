@@ -51,7 +51,6 @@ def ray_address():
 
     ray.init(
         address="local",  # a new instance, whatever else runs on this machine
-        _node_ip_address="127.0.0.1",  # on loopback only
         num_cpus=2,
         include_dashboard=False,
         log_to_driver=False,

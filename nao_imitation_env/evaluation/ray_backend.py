@@ -66,8 +66,6 @@ class RayBackend:
         try:
             ray.init(
                 address=self.address or "local",  # "local": a new instance, not `ray start`'s
-                # A local instance stays on loopback (no traffic on the machine's interfaces).
-                _node_ip_address=None if self.address else "127.0.0.1",
                 num_cpus=None if self.address else self.num_cpus,
                 include_dashboard=False if not self.address else None,
                 log_to_driver=False,
