@@ -9,6 +9,8 @@ import argparse
 import math
 import os
 
+from nao_imitation_env.commands.episode_options import add_episode_options, check_settle
+
 HELP = (
     "imitate every take at every speed and seed on the simulated NAO (local processes or a Ray "
     "cluster) and write DIR/episodes.jsonl, DIR/report.json, DIR/report.md and plots"
@@ -23,22 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--speeds", default="1.0,1.5,2.0", help="comma-separated playback speeds (0.5 to 3)"
     )
     parser.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per take and speed")
-    parser.add_argument(
-        "--world", default="nominal", choices=("nominal", "robot"),
-        help="nominal: the model exactly; robot: latency, servo, mass, friction and sensor "
-        "errors drawn per seed (see transport/robot_world.py)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--policy", default="none", help="'none', a policy.npz (or its folder) or an SB3 model.zip"
-    )
-    parser.add_argument(
-        "--rate", type=float, default=50.0, choices=(50.0, 100.0), metavar="HZ",
-        help="control rate: 50 (as ALMotion, default) or 100 (as the DCM)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--settle", type=float, default=1.5, metavar="S",
-        help="seconds the robot holds each take's last frame after it; a fall then counts (1.5)",
-    )  # fmt: skip
+    add_episode_options(parser)
     parser.add_argument("--out", required=True, metavar="DIR", help="folder for the report")
     parser.add_argument(
         "--jobs", type=int, default=0,
@@ -95,7 +82,6 @@ def main(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from nao_imitation_env.commands.run import check_settle
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.evaluation.episode import EpisodeConfig
     from nao_imitation_env.evaluation.job import EpisodeJob

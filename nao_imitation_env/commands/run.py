@@ -9,6 +9,8 @@ import os
 import platform
 import sys
 
+from nao_imitation_env.commands.episode_options import add_episode_options, check_settle
+
 HELP = (
     "imitate one MVNX take (default: the bundled both_arms_raise demo) or the live MVN stream "
     "(--listen) in closed loop on the simulated NAO and print the metrics; exit status 1 if it fell"
@@ -24,22 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--speed", type=float, default=1.0, help="playback speed, 0.5 to 3")
     parser.add_argument("--seed", type=int, default=0, help="seed of start offsets, pushes, noise")
-    parser.add_argument(
-        "--rate", type=float, default=50.0, choices=(50.0, 100.0), metavar="HZ",
-        help="control rate: 50 (as ALMotion, default) or 100 (as the DCM)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--world", default="nominal", choices=("nominal", "robot"),
-        help="nominal: the model exactly; robot: latency, servo, mass, friction and sensor "
-        "errors drawn per seed (see transport/robot_world.py)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--policy", default="none", help="'none', a policy.npz (or its folder) or an SB3 model.zip"
-    )
-    parser.add_argument(
-        "--settle", type=float, default=1.5, metavar="S",
-        help="seconds the robot holds the take's last frame after it; a fall then counts (1.5)",
-    )  # fmt: skip
+    add_episode_options(parser)
     parser.add_argument("--viewer", action="store_true", help="watch in MuJoCo's viewer (display)")
     parser.add_argument("--video", metavar="OUT.mp4", help="render the robot beside the human")
     parser.add_argument("--json", action="store_true", help="print the episode record as JSON")
@@ -90,14 +77,6 @@ def format_record(r: dict) -> str:
             f"(safety layer clamped {r['clamped_count']} of {r['ticks']} commands)",
         ]
     )
-
-
-def check_settle(settle_s: float) -> None:
-    """Raise a user error unless ``--settle`` is a finite number of seconds >= 0."""
-    from nao_imitation_env.errors import NaoImitationError
-
-    if not math.isfinite(settle_s) or settle_s < 0.0:
-        raise NaoImitationError(f"--settle {settle_s}: must be a number of seconds >= 0")
 
 
 def _check_display() -> None:
