@@ -89,6 +89,11 @@ class Contact:
         if com_m is not None and inner.contains(com_m) and inner.contains(dcm_m):
             self._set(wanted)
 
+    def reanchor(self, k: int, placement: pin.SE3) -> None:
+        """Plan sole ``k`` at ``placement`` (world, flat) from now on."""
+        self.soles_world[k] = placement
+        self._set(self.phase)
+
     def _set(self, phase: SupportPhase) -> None:
         self.phase = phase
         self.stack.set_support(_PHASE_NAME[phase])

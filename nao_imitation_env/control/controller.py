@@ -57,7 +57,12 @@ from nao_imitation_env.control.feasibility import (
     SwingGuard,
 )
 from nao_imitation_env.control.geometry import flat_on_floor, tilt_rad
-from nao_imitation_env.control.nao_stack import LEG_JOINTS, build_nao_stack
+from nao_imitation_env.control.nao_stack import (
+    LEG_JOINTS,
+    add_momentum_rate_bound,
+    build_nao_stack,
+)
+from nao_imitation_env.control.reanchor import SupportAnchor
 from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
 from nao_imitation_env.control.servo import ServoFeedforward
 from nao_imitation_env.control.state import JointCommand, RobotState
@@ -173,6 +178,7 @@ class ControllerConfig:
     self_collision: bool = True
     engage_s: float = 1.0
     feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
+    momentum_rate_max_nm: tuple[float, float, float] | None = None
 
     @property
     def dt_s(self) -> float:
@@ -257,7 +263,13 @@ class Controller:
             knee_min_rad=self.config.knee_min_rad,
             self_collision=self.config.self_collision,
         )
+        self.momentum_rate = None
+        if self.config.momentum_rate_max_nm is not None:
+            self.momentum_rate = add_momentum_rate_bound(
+                self.stack, nao_model, self.config.momentum_rate_max_nm
+            )
         self.solver = HierarchicalQP(model, self.stack.levels, self.dt_s)
+
         # JOINT_NAMES order -> the joint task's order (pinocchio's).
         tracked = one_dof_joint_names(model)
         self._to_tracked = np.array([nao.JOINT_NAMES.index(n) for n in tracked])
@@ -267,6 +279,7 @@ class Controller:
         self._cop = FsrCop(nao_model, self.config.min_foot_force_n)
         self.capture = MeasuredCapturePoint(nao_model, self._sole_ids, self.config.feasibility)
         self.guard = SwingGuard(self.config.feasibility, self.dt_s)
+        self.anchor = SupportAnchor(nao_model, self._sole_ids, self.dt_s)
         # Hip-pitch joints, their offsets from the torso origin (torso frame) and the hip-ankle
         # distance with the knee at knee_reach_rad.
         self._hip_ids = [model.getJointId(f"{s}HipPitch") for s in "LR"]
@@ -349,6 +362,9 @@ class Controller:
         self._cop_correction = np.zeros(2)
         self.capture.reset()
         self.guard.reset()
+        self.anchor.reset()
+        if self.momentum_rate is not None:
+            self.momentum_rate.reset()
         self.servo.reset()
         self.last = None
 
@@ -366,11 +382,15 @@ class Controller:
         state: RobotState,
         residual_com_m: np.ndarray | None = None,
         preview: Sequence[Targets] | None = None,
+        lift_ahead: SupportPhase | None = None,
     ) -> JointCommand:
         """One control tick: the newest human frame (or None) and the measured state in, the
         joint command out. ``residual_com_m`` (2,) is the learned CoM correction in the support
         frame (bounded by the balance filter). ``preview`` (recordings only) holds the
-        retargeter's targets of the next ticks, so the balance filter can look ahead."""
+        retargeter's targets of the next ticks, so the balance filter can look ahead.
+        ``lift_ahead`` (recordings only, :class:`~nao_imitation_env.control.weight_shift.
+        LiftPreview`) is the single support the human enters shortly: the CoM moves over that
+        stance foot before the lift."""
         if self._q is None:
             raise RuntimeError("Controller.reset(state) must be called before step()")
         t0 = time.perf_counter()
@@ -389,7 +409,7 @@ class Controller:
             self._torso_yaw_rad(),
             self.dt_s,
         )
-        self._update_contact(support_phase, dcm)
+        self._update_contact(support_phase, dcm, state)
         polygon = SupportPolygon.from_feet(
             self.contact.phase, *self.contact.sole_poses(), frame="world"
         )
@@ -400,10 +420,12 @@ class Controller:
         if targets is not None and not self._tipping:
             self._engage_ticks += 1
             balance_out = self._balance(
-                targets, support_pose, polygon, cop, residual_com_m, preview
+                targets, support_pose, polygon, cop, residual_com_m, preview, lift_ahead
             )
             tilt_excess = tilt_rad(state.torso_quat_wxyz) - planned_tilt
             self._set_hqp_targets(targets, support_pose, balance_out, polygon, dcm, tilt_excess)
+            if self.momentum_rate is not None:
+                self.momentum_rate.enabled = self.contact.phase != SupportPhase.DOUBLE
             hqp = self.solver.solve(self._q)
             self._q = hqp.q_next
         q_plan_rad = self._q[self.nao.pin_q_idx].copy()
@@ -432,13 +454,18 @@ class Controller:
         return self.guard.report()
 
     # -- the pieces of a tick ----------------------------------------------------------------------
-    def _update_contact(self, wanted: SupportPhase, dcm: np.ndarray | None) -> None:
+    def _update_contact(
+        self, wanted: SupportPhase, dcm: np.ndarray | None, state: RobotState
+    ) -> None:
         """Move the contact phase towards ``wanted`` as the feasibility guard allows: a lift
         waits for the measured capture point over the stance sole, a foot the guard puts
         down ends the single support, and a foot still in the air stays in single support
-        until the guard has lowered it."""
+        until the guard has lowered it. A foot that lands, or that unloaded in double support
+        and carries again, is re-anchored where it really is
+        (:mod:`~nao_imitation_env.control.reanchor`)."""
         contact, guard = self.contact, self.guard
         before = contact.phase
+        reloaded = self.anchor.observe(state, before == SupportPhase.DOUBLE)
         postponed = False
         if before == SupportPhase.DOUBLE and wanted != SupportPhase.DOUBLE:
             stance = SupportPolygon.from_feet(wanted, *contact.sole_poses(), frame="world")
@@ -457,6 +484,11 @@ class Controller:
                 guard.begin(self.solver.state.frame_placement(self._sole_ids[k]))
             else:
                 guard.end()
+                self.anchor.landed(1 if before == SupportPhase.LEFT else 0)
+        if reloaded is not None and contact.phase == SupportPhase.DOUBLE:
+            placement = self.anchor.placement(reloaded, contact.soles_world)
+            if placement is not None:
+                contact.reanchor(reloaded, placement)
         limited = postponed or (contact.phase != SupportPhase.DOUBLE and guard.limited)
         guard.account(limited)
 
@@ -482,6 +514,7 @@ class Controller:
         cop: np.ndarray | None,
         residual_com_m: np.ndarray | None,
         preview: Sequence[Targets] | None = None,
+        lift_ahead: SupportPhase | None = None,
     ) -> BalanceOutput:
         rot = rot_z(float(support_pose[2]))[:2, :2]
         reference = transform_points(support_pose, targets.com_ref_support_m)
@@ -515,6 +548,11 @@ class Controller:
         elif targets.com_target_phase is not None:
             target_polygon = SupportPolygon.from_feet(
                 targets.com_target_phase, *self.contact.sole_poses(), frame="world"
+            )
+        elif self.contact.phase == SupportPhase.DOUBLE and lift_ahead is not None:
+            # The human lifts soon (a recording's future): shift the weight now.
+            target_polygon = SupportPolygon.from_feet(
+                lift_ahead, *self.contact.sole_poses(), frame="world"
             )
         return self.balance.step(
             reference,

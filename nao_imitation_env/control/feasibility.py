@@ -97,6 +97,8 @@ class FeasibilityConfig:
     swing_elevation_max_rad: float = math.radians(55.0)
     swing_reach_m: float = 0.25
     flat_below_m: float = 0.03
+    touchdown_speed_m_s: float = 0.1
+    touchdown_time_constant_s: float = 0.05
 
 
 class MeasuredCapturePoint:
@@ -259,6 +261,9 @@ class SwingGuard:
             (goal - self.position_m) / cfg.swing_time_constant_s, s * cfg.swing_speed_m_s
         )
         self.velocity_m_s += _clip_norm(v_des - self.velocity_m_s, cfg.swing_accel_m_s2 * self.dt_s)
+        # A foot near the floor comes down slowly: an impact throws the robot off its stance.
+        descent = cfg.touchdown_speed_m_s + self.position_m[2] / cfg.touchdown_time_constant_s
+        self.velocity_m_s[2] = max(self.velocity_m_s[2], -descent)
         self.position_m = self.position_m + self.velocity_m_s * self.dt_s
         self.position_m[2] = max(self.position_m[2], 0.0)
         lag = (

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from nao_imitation_env.hqp import ImitationStack, build_imitation_stack
+from nao_imitation_env.hqp.momentum_rate import MomentumRateBound
 from nao_imitation_env.robot import constants as nao
 from nao_imitation_env.robot.collision_shapes import nao_self_collision
 from nao_imitation_env.robot.model import NaoModel
@@ -69,3 +70,15 @@ def build_nao_stack(
             i = limit.joints.index(knee)
             limit.q_min[i] = max(limit.q_min[i], knee_min_rad)
     return stack
+
+
+def add_momentum_rate_bound(
+    stack: ImitationStack, nao_model: NaoModel, rate_max_nm: Sequence[float]
+) -> MomentumRateBound:
+    """Add a :class:`~nao_imitation_env.hqp.momentum_rate.MomentumRateBound` (disabled; the
+    caller enables it in single support) to ``stack``'s balance level, beside the CoM polygon
+    and the torso box, and return it. Call it before the solver is built on the levels."""
+    bound = MomentumRateBound(nao_model.pin_model, tuple(rate_max_nm))
+    balance = next(level for level in stack.levels if level.name == "balance")
+    balance.constraints = [*balance.constraints, bound]
+    return bound

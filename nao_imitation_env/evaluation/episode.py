@@ -37,6 +37,7 @@ import numpy as np
 
 from nao_imitation_env.balance.phase import SupportPhase
 from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
+from nao_imitation_env.control.weight_shift import LiftPreview
 from nao_imitation_env.evaluation.metrics import EpisodeMetrics
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.mvnx import read_mvnx, take_name
@@ -188,6 +189,9 @@ class ClosedLoop:
         self.truth: GroundTruth | None = None
         self.to_world: _ToWorld | None = None
         self._held_ticks = 0
+        self._period_s = self.sim.control_period_s
+        # The take's upcoming lifts (a recording knows its future), computed at the first reset.
+        self._lifts: LiftPreview | None = None
 
     # -- the loop ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -210,6 +214,10 @@ class ClosedLoop:
         self.to_world = _ToWorld(controller_frame_in_world(self.truth))
         self._preroll()
         self.source = TakeSource(self.take, self.speed, start_s=sim.time_s)
+        if self._lifts is None:
+            self._lifts = LiftPreview.of_take(
+                self.take, self.speed, sim.control_period_s, self.controller.config.retarget
+            )
         self.metrics = EpisodeMetrics(
             sim.control_period_s,
             start_time_s=sim.time_s,
@@ -240,7 +248,12 @@ class ClosedLoop:
             self.frame = holding_end_pose(self.take, self._held_ticks, period_take_s)
         else:
             self.frame = source.latest(sim.time_s)
-        command = self.controller.step(self.frame, self.state, residual_com_m=residual_com_m)
+        command = self.controller.step(
+            self.frame,
+            self.state,
+            residual_com_m=residual_com_m,
+            lift_ahead=self._lifts.upcoming(round((sim.time_s - source.start_s) / self._period_s)),
+        )
         sim.send(command)
         sim.wait_next_tick()
         self.state = sim.read_state()
