@@ -42,9 +42,9 @@ def test_a_fast_single_leg_motion_is_done_as_far_as_it_is_feasible(nao, stem):
     record = loop.result(stem, "none")
     assert not record["fell"], record["fall_reason"]
     assert record["limit_violations"] == 0
-    # The left (stance) foot stays about where it stood (within 2 cm: the 5 mm is not
-    # reached on the kick, whose stance foot turns a little as the leg swings).
-    assert record["stance_slip_mm"] < 20.0
+    # The left (stance) foot stays where it stood (the kick's sole turns a little as the leg
+    # swings back down: about 5 mm at the sole's centre).
+    assert record["stance_slip_mm"] < 6.0
     # The right foot follows the human up, as far as the guard lets it (the human's ankle goes
     # to hip height; NAO's foot rises several centimetres), and comes back down on the floor.
     assert soles[:, 1, 2].max() > 0.06

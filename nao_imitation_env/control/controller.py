@@ -62,7 +62,7 @@ from nao_imitation_env.control.nao_stack import (
     add_momentum_rate_bound,
     build_nao_stack,
 )
-from nao_imitation_env.control.reanchor import SupportAnchor
+from nao_imitation_env.control.reanchor import ReanchorConfig, SupportAnchor
 from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
 from nao_imitation_env.control.servo import ServoFeedforward
 from nao_imitation_env.control.state import JointCommand, RobotState
@@ -157,6 +157,13 @@ class ControllerConfig:
         feasibility: the feasibility guard of single support (measured capture point, bounded
             swing, postponed lift, foot put back down; :mod:`~nao_imitation_env.control.
             feasibility`).
+        reanchor: re-anchoring of a landed or reloaded foot's planned sole on where the
+            encoders say it is (:mod:`~nao_imitation_env.control.reanchor`); None: the planned
+            soles stay where the plan put them.
+        momentum_rate_max_nm: ``(x, y, z)`` bound of the plan's centroidal angular momentum
+            rate in single support, at the balance level
+            (:mod:`~nao_imitation_env.hqp.momentum_rate`); None: unbounded (the default: the
+            swing's speed, acceleration and turn rate are bounded by the guard instead).
     """
 
     control_rate_hz: float = 50.0
@@ -178,6 +185,7 @@ class ControllerConfig:
     self_collision: bool = True
     engage_s: float = 1.0
     feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
+    reanchor: ReanchorConfig | None = field(default_factory=ReanchorConfig)
     momentum_rate_max_nm: tuple[float, float, float] | None = None
 
     @property
@@ -279,7 +287,9 @@ class Controller:
         self._cop = FsrCop(nao_model, self.config.min_foot_force_n)
         self.capture = MeasuredCapturePoint(nao_model, self._sole_ids, self.config.feasibility)
         self.guard = SwingGuard(self.config.feasibility, self.dt_s)
-        self.anchor = SupportAnchor(nao_model, self._sole_ids, self.dt_s)
+        self.anchor = None
+        if self.config.reanchor is not None:
+            self.anchor = SupportAnchor(nao_model, self._sole_ids, self.dt_s, self.config.reanchor)
         # Hip-pitch joints, their offsets from the torso origin (torso frame) and the hip-ankle
         # distance with the knee at knee_reach_rad.
         self._hip_ids = [model.getJointId(f"{s}HipPitch") for s in "LR"]
@@ -362,7 +372,8 @@ class Controller:
         self._cop_correction = np.zeros(2)
         self.capture.reset()
         self.guard.reset()
-        self.anchor.reset()
+        if self.anchor is not None:
+            self.anchor.reset()
         if self.momentum_rate is not None:
             self.momentum_rate.reset()
         self.servo.reset()
@@ -465,7 +476,9 @@ class Controller:
         (:mod:`~nao_imitation_env.control.reanchor`)."""
         contact, guard = self.contact, self.guard
         before = contact.phase
-        reloaded = self.anchor.observe(state, before == SupportPhase.DOUBLE)
+        reloaded = None
+        if self.anchor is not None:
+            reloaded = self.anchor.observe(state, before == SupportPhase.DOUBLE)
         postponed = False
         if before == SupportPhase.DOUBLE and wanted != SupportPhase.DOUBLE:
             stance = SupportPolygon.from_feet(wanted, *contact.sole_poses(), frame="world")
@@ -484,7 +497,8 @@ class Controller:
                 guard.begin(self.solver.state.frame_placement(self._sole_ids[k]))
             else:
                 guard.end()
-                self.anchor.landed(1 if before == SupportPhase.LEFT else 0)
+                if self.anchor is not None:
+                    self.anchor.landed(1 if before == SupportPhase.LEFT else 0)
         if reloaded is not None and contact.phase == SupportPhase.DOUBLE:
             placement = self.anchor.placement(reloaded, contact.soles_world)
             if placement is not None:

@@ -190,8 +190,9 @@ class ClosedLoop:
         self.to_world: _ToWorld | None = None
         self._held_ticks = 0
         self._period_s = self.sim.control_period_s
-        # The take's upcoming lifts (a recording knows its future), computed at the first reset.
-        self._lifts: LiftPreview | None = None
+        #: The take's upcoming lifts (a recording knows its future; computed at the first reset
+        #: unless set before it), which the controller shifts its weight for.
+        self.lifts: LiftPreview | None = None
 
     # -- the loop ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -214,8 +215,8 @@ class ClosedLoop:
         self.to_world = _ToWorld(controller_frame_in_world(self.truth))
         self._preroll()
         self.source = TakeSource(self.take, self.speed, start_s=sim.time_s)
-        if self._lifts is None:
-            self._lifts = LiftPreview.of_take(
+        if self.lifts is None:
+            self.lifts = LiftPreview.of_take(
                 self.take, self.speed, sim.control_period_s, self.controller.config.retarget
             )
         self.metrics = EpisodeMetrics(
@@ -252,7 +253,7 @@ class ClosedLoop:
             self.frame,
             self.state,
             residual_com_m=residual_com_m,
-            lift_ahead=self._lifts.upcoming(round((sim.time_s - source.start_s) / self._period_s)),
+            lift_ahead=self.lifts.upcoming(round((sim.time_s - source.start_s) / self._period_s)),
         )
         sim.send(command)
         sim.wait_next_tick()

@@ -1,0 +1,177 @@
+"""Issue 11's mechanisms of fast single support, each in closed loop against the same episode
+without it: re-anchoring a landed foot where it really is, the weight shift started from a
+recording's upcoming lift, and the bound of the centroidal angular momentum rate; and each
+mechanism's rule on its own."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import PROJECT_ROOT
+
+from nao_imitation_env.balance.phase import SupportPhase
+from nao_imitation_env.control.controller import Controller, ControllerConfig
+from nao_imitation_env.control.reanchor import SupportAnchor
+from nao_imitation_env.control.state import RobotState
+from nao_imitation_env.control.weight_shift import LiftPreview
+from nao_imitation_env.evaluation.episode import ClosedLoop
+from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.robot import NaoModel
+from nao_imitation_env.robot import constants as nao_constants
+
+DEMO = PROJECT_ROOT / "mocap" / "demo"
+
+
+@pytest.fixture(scope="module")
+def nao() -> NaoModel:
+    return NaoModel.load()
+
+
+class Episode:
+    """One closed-loop episode of a bundled take, with what the tests look at."""
+
+    def __init__(self, nao, stem, *, config=None, live=False, speed=1.0, seed=0):
+        loop = ClosedLoop(read_mvnx(DEMO / f"{stem}.mvnx"), speed, seed, nao=nao)
+        if config is not None:
+            loop.controller = Controller(nao, config)
+        if live:  # no future: as a live stream
+            loop.lifts = LiftPreview(np.zeros(1, dtype=int), loop.sim.control_period_s)
+        loop.reset()
+        self.human_lift_s = self.robot_lift_s = None
+        momentum, single = [], []
+        while not loop.done:
+            loop.tick()
+            c = loop.controller
+            t = loop.sim.time_s - loop.source.start_s
+            human_single = c.last.targets is not None and (
+                c.last.targets.support_phase != SupportPhase.DOUBLE
+            )
+            if human_single and self.human_lift_s is None:
+                self.human_lift_s = t
+            if c.contact.phase != SupportPhase.DOUBLE and self.robot_lift_s is None:
+                self.robot_lift_s = t
+            if c.momentum_rate is not None and c.momentum_rate.momentum_prev is not None:
+                momentum.append(c.momentum_rate.momentum_prev.copy())
+                single.append(c.contact.phase != SupportPhase.DOUBLE)
+        self.record = loop.result(stem, "none")
+        dt = loop.sim.control_period_s
+        self.momentum_rate_nm = np.abs(np.diff(np.array(momentum), axis=0)) / dt
+        self.single = np.array(single[1:], dtype=bool)
+        self.loop = loop
+
+
+# -- re-anchoring ------------------------------------------------------------------------------
+@pytest.mark.parametrize(("stem", "slip_max_mm"), [("kick_fast", 6.0), ("knee_raise_fast", 4.0)])
+def test_a_landed_foot_is_reanchored_where_it_is_and_the_stance_foot_stays_put(
+    nao, stem, slip_max_mm
+):
+    with_it = Episode(nao, stem)
+    without = Episode(nao, stem, config=ControllerConfig(reanchor=None))
+    for episode in (with_it, without):
+        assert not episode.record["fell"], episode.record["fall_reason"]
+        assert episode.record["limit_violations"] == 0
+    # The swing leg lands a few millimetres off its plan; a plan that insists on its own sole
+    # drives the legs against the floor and the lighter foot slides (the stance foot, just
+    # unloaded by the landing).
+    assert with_it.loop.controller.anchor.count >= 1
+    assert with_it.record["stance_slip_mm"] <= slip_max_mm
+    assert without.record["stance_slip_mm"] > with_it.record["stance_slip_mm"] + 3.0
+
+
+def test_the_reanchored_sole_is_the_other_sole_moved_by_the_measured_relative_pose(nao):
+    sole_ids = [nao.pin_frame_id(s) for s in nao_constants.SOLE_SITES.values()]
+    anchor = SupportAnchor(nao, sole_ids, 0.02)
+    q = nao.stand_joints_rad().copy()
+    q[nao_constants.JOINT_NAMES.index("RHipRoll")] -= 0.05  # the right leg spread a little
+    state = RobotState(
+        time_s=0.0,
+        q_rad=q,
+        torso_quat_wxyz=np.array([1.0, 0, 0, 0]),
+        gyro_torso_rad_s=np.zeros(3),
+        accel_torso_m_s2=np.array([0, 0, 9.81]),
+        fsr_left_n=np.full(4, 6.0),
+        fsr_right_n=np.full(4, 6.0),
+    )
+    anchor.observe(state, double_support=True)
+    left = pin.SE3(pin.utils.rpyToMatrix(0, 0, 0.3), np.array([0.1, 0.2, 0.0]))
+    right_plan = pin.SE3(pin.utils.rpyToMatrix(0, 0, 0.3), left.act(np.array([0, -0.1, 0])))
+    new = anchor.placement(1, [left, right_plan])
+    assert new is not None
+    full = nao.stand_q()
+    full[nao.pin_q_idx] = q
+    data = nao.pin_model.createData()
+    pin.framesForwardKinematics(nao.pin_model, data, full)
+    relative = data.oMf[sole_ids[0]].actInv(data.oMf[sole_ids[1]])
+    np.testing.assert_allclose(
+        left.actInv(new).translation[:2], relative.translation[:2], atol=1e-12
+    )
+    assert new.translation[2] == 0.0 and abs(new.rotation[2, 2] - 1.0) < 1e-12
+    assert np.linalg.norm(new.translation - right_plan.translation) > 0.005
+    # A foot already where the encoders say is left alone; an impossible one is refused.
+    assert anchor.placement(1, [left, new]) is None
+    far = pin.SE3(left.rotation, left.act(np.array([0.0, -0.3, 0.0])))
+    assert anchor.placement(1, [left, far]) is None
+
+
+# -- the weight shift from the recording's future ---------------------------------------------
+def test_a_recorded_lift_is_prepared_so_the_robot_lifts_with_the_human(nao):
+    recorded = Episode(nao, "knee_raise_fast")
+    live = Episode(nao, "knee_raise_fast", live=True)
+    for episode in (recorded, live):
+        assert not episode.record["fell"], episode.record["fall_reason"]
+    # Live, the weight shift starts when the human lifts, and the lift waits for it.
+    assert live.robot_lift_s - live.human_lift_s >= 0.15
+    # From the recording the CoM is over the stance foot when the human lifts.
+    assert recorded.robot_lift_s - recorded.human_lift_s <= 0.08
+    assert recorded.record["foot_error_mm"] < live.record["foot_error_mm"] - 5.0
+
+
+def test_the_lift_preview_announces_the_next_lift_within_its_lead():
+    double, left = int(SupportPhase.DOUBLE), int(SupportPhase.LEFT)
+    phases = np.array([double] * 30 + [left] * 10 + [double] * 10)
+    preview = LiftPreview(phases, dt_s=0.02, lead_s=0.2)  # 10 ticks
+    assert preview.upcoming(0) is None and preview.upcoming(19) is None
+    assert preview.upcoming(20) == SupportPhase.LEFT and preview.upcoming(29) == SupportPhase.LEFT
+    assert preview.upcoming(45) is None  # no lift after the last one
+    assert preview.upcoming(-1) is None and preview.upcoming(len(phases)) is None
+    with pytest.raises(ValueError):
+        LiftPreview(phases, 0.02, lead_s=-1.0)
+
+
+# -- the rate of the centroidal angular momentum ---------------------------------------------
+def test_the_momentum_rate_bound_holds_in_single_support_in_closed_loop(nao):
+    bound = np.array([1.0, 1.0, 0.5])
+    bounded = Episode(nao, "kick_fast", config=ControllerConfig(momentum_rate_max_nm=bound))
+    free = Episode(nao, "kick_fast", config=ControllerConfig(momentum_rate_max_nm=(1e6,) * 3))
+    assert not bounded.record["fell"], bounded.record["fall_reason"]
+    assert bounded.record["limit_violations"] == 0
+    rates = bounded.momentum_rate_nm[bounded.single]
+    assert len(rates) > 10
+    assert np.all(rates <= bound * 1.05)
+    # The kick unbounded swings the plan's momentum several times faster.
+    assert np.all(np.percentile(free.momentum_rate_nm[free.single], 95, axis=0) > 2.0 * bound)
+
+
+def test_the_momentum_rate_rows_bound_the_change_from_the_last_step(nao):
+    from nao_imitation_env.hqp.momentum_rate import MomentumRateBound
+    from nao_imitation_env.hqp.state import KinematicState
+
+    model = nao.pin_model
+    bound = MomentumRateBound(model, (1.0, 2.0, 3.0))
+    state = KinematicState(model)
+    q0 = nao.stand_q()
+    state.update(q0)
+    _, lb, ub = bound.compute(state, 0.02)
+    assert np.all(np.isinf(lb)) and np.all(np.isinf(ub))  # nothing to bound from yet
+    bound.enabled = True
+    v = np.zeros(model.nv)
+    v[model.joints[model.getJointId("RHipPitch")].idx_v] = -3.0
+    q1 = pin.integrate(model, q0, v * 0.02)
+    state.update(q1)
+    c, lb, ub = bound.compute(state, 0.02)
+    previous = pin.computeCentroidalMap(model, model.createData(), q0)[3:] @ v
+    np.testing.assert_allclose(bound.momentum_prev, previous, atol=1e-9)
+    np.testing.assert_allclose(ub - lb, 2 * 0.02 * np.array([1.0, 2.0, 3.0]))
+    np.testing.assert_allclose(c, pin.computeCentroidalMap(model, model.createData(), q1)[3:])
+    assert float(np.abs(previous).max()) > 0.01  # the swinging leg has momentum
