@@ -129,11 +129,13 @@ def test_a_recorded_lift_is_prepared_so_the_robot_lifts_with_the_human(nao):
 
 def test_the_lift_preview_announces_the_next_lift_within_its_lead():
     double, left = int(SupportPhase.DOUBLE), int(SupportPhase.LEFT)
-    phases = np.array([double] * 30 + [left] * 10 + [double] * 10)
-    preview = LiftPreview(phases, dt_s=0.02, lead_s=0.2)  # 10 ticks
+    right = int(SupportPhase.RIGHT)
+    phases = np.array([double] * 30 + [left] * 10 + [double] * 10 + [right] * 3 + [double] * 9)
+    preview = LiftPreview(phases, dt_s=0.02, lead_s=0.2, min_single_s=0.1)  # 10 ticks, 5 ticks
     assert preview.upcoming(0) is None and preview.upcoming(19) is None
     assert preview.upcoming(20) == SupportPhase.LEFT and preview.upcoming(29) == SupportPhase.LEFT
-    assert preview.upcoming(45) is None  # no lift after the last one
+    # A single support too short to prepare (3 ticks) is not announced.
+    assert preview.upcoming(45) is None
     assert preview.upcoming(-1) is None and preview.upcoming(len(phases)) is None
     with pytest.raises(ValueError):
         LiftPreview(phases, 0.02, lead_s=-1.0)

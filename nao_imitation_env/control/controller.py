@@ -14,7 +14,10 @@ Gymnasium environment and the real robot; it never knows which. Per tick, top to
    feasibility guard (:mod:`~nao_imitation_env.control.feasibility`) lets it: the capture point
    of the measured state is over the stance sole. In single support the guard gives the swing
    foot's target (the human's, bounded in reach, speed and acceleration, held or put back down
-   as the measured capture point nears or leaves the stance sole).
+   as the measured capture point nears or leaves the stance sole). A foot that lands, or that
+   unloaded and carries again, has its planned sole re-anchored where the encoders say it is
+   (:mod:`~nao_imitation_env.control.reanchor`); from a recording, the CoM moves over the stance
+   foot before the human lifts (``lift_ahead``, :mod:`~nao_imitation_env.control.weight_shift`).
 3. **Balance**: the CoM reference, plus the bounded learned residual and the measured
    centre-of-pressure feedback, goes through the LIPM balance filter, whose ZMP stays inside the
    shrunk polygon (:class:`~nao_imitation_env.balance.BalanceFilter`).
