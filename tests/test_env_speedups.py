@@ -100,3 +100,33 @@ def test_tick_metrics_in_info_equal_recomputing_them_from_the_ground_truth():
         assert seen == set(TICK_METRIC_NAMES)  # every metric was exercised
     finally:
         env.close()
+
+
+def test_physics_ticks_without_sensors_in_the_substeps_equal_plain_mujoco_steps():
+    """MujocoTransport skips the sensors in its substeps; the trajectory and the readings after
+    each tick are those of plain ``mj_step`` with every sensor computed."""
+    import mujoco
+
+    from nao_imitation_env.control.state import JointCommand
+    from nao_imitation_env.robot.model import NaoModel
+    from nao_imitation_env.transport.mujoco_sim import MujocoTransport, Perturbations
+
+    nao = NaoModel.load()
+    start = Perturbations(base_xy_m=0.01, base_yaw_rad=0.1, joint_offset_rad=0.02)
+    sim = MujocoTransport(nao, seed=3, perturbations=start)
+    model, data = sim.model, mujoco.MjData(sim.model)
+    mujoco.mj_copyData(data, model, sim.data)
+    rng = np.random.default_rng(3)
+    stand = nao.stand_joints_rad()
+    for _ in range(40):
+        q_cmd = stand + rng.uniform(-0.05, 0.05, stand.shape)
+        sim.send(JointCommand(time_s=sim.time_s, q_cmd_rad=q_cmd))
+        data.ctrl[:] = sim.data.ctrl
+        sim.wait_next_tick()
+        mujoco.mj_step(model, data, nstep=sim.substeps)
+        sim.read_state()
+        mujoco.mj_forward(model, data)
+        np.testing.assert_array_equal(sim.data.qpos, data.qpos)
+        np.testing.assert_array_equal(sim.data.qvel, data.qvel)
+        np.testing.assert_array_equal(sim.data.sensordata, data.sensordata)
+    assert model.opt.disableflags == 0  # the model is left as it was

@@ -28,6 +28,15 @@ from nao_imitation_env.hqp.task import Task, check_finite
 FrameMode = Literal["pose", "position", "orientation"]
 _ROWS = {"pose": slice(0, 6), "position": slice(0, 3), "orientation": slice(3, 6)}
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_EYE = np.eye(3)
+#: np.allclose's tolerance against the identity, ``atol + rtol |I|`` (atol 1e-6, rtol 1e-5).
+_ORTHONORMAL_TOL = 1e-6 + 1e-5 * _EYE
+
+
+def _det3(r: np.ndarray) -> float:
+    """Determinant of a (3, 3) matrix (its rows' triple product)."""
+    (a, b, c), (d, e, f), (g, h, i) = r.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
 
 
 class FrameTask(Task):
@@ -91,7 +100,9 @@ class FrameTask(Task):
     def set_target_rotation(self, rotation_world: np.ndarray) -> None:
         """Set the (3, 3) target rotation (frame to world); must be a rotation matrix."""
         rot = check_finite(rotation_world, (3, 3), f"{self.name} target rotation")
-        if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0:
+        # np.allclose(rot rot^T, I, atol=1e-6) (rtol 1e-5) and det(rot) > 0, without their
+        # call overhead: the determinant of a matrix that orthonormal is +-1 within 1e-5.
+        if not (np.abs(rot @ rot.T - _EYE) <= _ORTHONORMAL_TOL).all() or _det3(rot) < 0:
             raise InvalidTargetError(f"{self.name} target rotation is not a rotation matrix")
         self._target_rotation_world[:] = rot
 

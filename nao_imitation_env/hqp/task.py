@@ -36,11 +36,12 @@ def as_row_weights(weight: float | np.ndarray, n_rows: int, what: str) -> np.nda
 
 
 def check_finite(value: np.ndarray, shape: tuple[int, ...], what: str) -> np.ndarray:
-    """``value`` as a float array of ``shape``; :class:`InvalidTargetError` if not or if NaN."""
-    arr = np.array(value, dtype=float)
+    """``value`` as a float array of ``shape`` (not a copy if it is one already: the callers
+    copy it into their buffers); :class:`InvalidTargetError` if not or if NaN."""
+    arr = np.asarray(value, dtype=float)
     if arr.shape != shape:
         raise InvalidTargetError(f"{what} has shape {arr.shape}, expected {shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise InvalidTargetError(f"{what} has non-finite entries: {arr}")
     return arr
 

@@ -59,6 +59,7 @@ TORSO_BODY = "torso"
 MIN_COP_FORCE_N = 1e-3
 #: Actuator names of the leg servos end with one of these.
 _LEG_JOINT_ENDINGS = ("HipYawPitch", "HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")
+_SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 #: Clearance (m) between the lowest sole corner and the floor after a randomised reset.
 _RESET_CLEARANCE_M = 1e-4
 
@@ -410,16 +411,22 @@ class MujocoTransport:
         self._update_push()
         end = self._step + self.substeps
         pending = self._pending
-        while pending and pending[0][0] < end:
-            due, ctrl, stiffness = pending.pop(0)
-            if due > self._step:
-                mujoco.mj_step(m, d, nstep=due - self._step)
-                self._step = due
-            if stiffness != self._stiffness:
-                self.set_stiffness(stiffness)
-            d.ctrl[:] = play(d.ctrl, ctrl, self.world.backlash_rad)
-        if end > self._step:
-            mujoco.mj_step(m, d, nstep=end - self._step)
+        # Sensors feed nothing in the dynamics and are read only after the tick, when
+        # _forward recomputes them: the substeps skip them (the same trajectory, bit for bit).
+        m.opt.disableflags |= _SENSOR_OFF
+        try:
+            while pending and pending[0][0] < end:
+                due, ctrl, stiffness = pending.pop(0)
+                if due > self._step:
+                    mujoco.mj_step(m, d, nstep=due - self._step)
+                    self._step = due
+                if stiffness != self._stiffness:
+                    self.set_stiffness(stiffness)
+                d.ctrl[:] = play(d.ctrl, ctrl, self.world.backlash_rad)
+            if end > self._step:
+                mujoco.mj_step(m, d, nstep=end - self._step)
+        finally:
+            m.opt.disableflags &= ~_SENSOR_OFF
         self._step = end
         self._stale = True
         return float(d.time)
