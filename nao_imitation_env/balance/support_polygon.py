@@ -192,9 +192,9 @@ class SupportPolygon:
         pts = np.asarray(points_m, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 3:
             raise BalanceInputError(f"support polygon needs (k >= 3, 2) points, got {pts.shape}")
-        if not np.all(np.isfinite(pts)):
+        if not np.isfinite(pts).all():
             raise BalanceInputError("support polygon points must be finite")
-        hull = _hull([(float(x), float(y)) for x, y in pts])
+        hull = _hull([(x, y) for x, y in pts.tolist()])
         if len(hull) < 3:
             raise BalanceInputError("support polygon points are collinear: the polygon has no area")
         self._init_convex(hull, frame, 0.0)
@@ -405,6 +405,10 @@ class SupportPolygon:
             d = -np.linalg.norm(p2 - self.centroid_m, axis=1)
         else:
             slack = self.offsets_m - p2 @ self.normals.T  # (k, n)
+            if single:  # the usual query: one point, most often inside (or NaN)
+                nearest = float(slack.min())
+                if not nearest < 0.0:
+                    return nearest
             inside = np.min(slack, axis=1)
             d = inside.copy()
             out = inside < 0.0

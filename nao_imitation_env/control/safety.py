@@ -26,6 +26,7 @@ changed (a diagnostic: how often the controller asked for too much).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -196,22 +197,25 @@ class SafetyLayer:
             else:
                 target[:] = self._stand
                 step = self._blend_step_rad
-        elif not np.all(np.isfinite(q_in)):
+        elif not np.isfinite(q_in).all():
             self.rejected_count += 1
             target[:] = self._last
         else:
             self.overridden = False
             target[:] = q_in
             target[self._right] = target[self._left]
-            clamped = np.clip(target, self.q_lo_rad, self.q_hi_rad)
-            changed = bool(np.any(np.abs(clamped - q_in) > _CHANGED_RAD))
+            # np.clip(x, lo, hi) as np.minimum(np.maximum(x, lo), hi) (the same for finite
+            # x; np.clip costs several times more on arrays this small).
+            clamped = np.minimum(np.maximum(target, self.q_lo_rad), self.q_hi_rad)
+            changed = bool((np.abs(clamped - q_in) > _CHANGED_RAD).any())
             target[:] = clamped
-            changed |= bool(np.any(np.abs(target - self._last) > step + _CHANGED_RAD))
+            changed |= bool((np.abs(target - self._last) > step + _CHANGED_RAD).any())
             self.clamped_count += changed
 
-        q_out = self._last + np.clip(target - self._last, -step, step)
+        delta = target - self._last
+        q_out = self._last + np.minimum(np.maximum(delta, -step, out=delta), step, out=delta)
         # Rounding guard; cannot move the command further from _last (projection on a box).
-        np.clip(q_out, self.q_lo_rad, self.q_hi_rad, out=q_out)
+        np.minimum(np.maximum(q_out, self.q_lo_rad, out=q_out), self.q_hi_rad, out=q_out)
         q_out[self._right] = q_out[self._left]
         if not self.within_limits(q_out, self._last):
             self.limit_violations += 1
@@ -239,12 +243,24 @@ def command_within_limits(
     ``q_prev_rad`` is given, within ``V_MAX_RAD_S * control_period_s`` of it (CHECK_TOL_RAD
     slack for rounding). The definition behind the ``limit_violations`` metric."""
     q = np.asarray(q_cmd_rad, dtype=float)
-    if q.shape != (N_JOINTS,) or not np.all(np.isfinite(q)):
+    if q.shape != (N_JOINTS,) or not np.isfinite(q).all():
         return False
-    if np.any(q < Q_MIN_RAD - CHECK_TOL_RAD) or np.any(q > Q_MAX_RAD + CHECK_TOL_RAD):
+    if (q < _Q_MIN_CHECK_RAD).any() or (q > _Q_MAX_CHECK_RAD).any():
         return False
     if q_prev_rad is not None:
         step = np.abs(q - np.asarray(q_prev_rad, dtype=float))
-        if np.any(step > V_MAX_RAD_S * control_period_s + CHECK_TOL_RAD):
+        if (step > _step_max_check_rad(control_period_s)).any():
             return False
     return True
+
+
+_Q_MIN_CHECK_RAD = Q_MIN_RAD - CHECK_TOL_RAD
+_Q_MAX_CHECK_RAD = Q_MAX_RAD + CHECK_TOL_RAD
+
+
+@functools.lru_cache(maxsize=8)
+def _step_max_check_rad(control_period_s: float) -> np.ndarray:
+    """``V_MAX_RAD_S * control_period_s + CHECK_TOL_RAD`` (24,), once per period (read-only)."""
+    out = V_MAX_RAD_S * control_period_s + CHECK_TOL_RAD
+    out.setflags(write=False)
+    return out

@@ -87,7 +87,7 @@ def fall_reason(truth: GroundTruth) -> str | None:
 def measured_support_polygon(truth: GroundTruth) -> SupportPolygon | None:
     """Hull of the sole corners of the loaded feet (world), or None if no foot is loaded."""
     loaded = truth.foot_force_n >= FOOT_LOADED_N
-    if not np.any(loaded):
+    if not loaded.any():
         return None
     corners = truth.sole_corners_world_m[loaded].reshape(-1, 2)
     try:
@@ -249,7 +249,7 @@ class EpisodeMetrics:
                 self._com_n += 1
 
         polygon = measured_support_polygon(truth)
-        if polygon is not None and np.all(np.isfinite(truth.cop_world_m)):
+        if polygon is not None and np.isfinite(truth.cop_world_m).all():
             margin = float(polygon.signed_distance(truth.cop_world_m))
             self._zmp_min_m = min(self._zmp_min_m, margin)
             tick["zmp_margin_mm"] = 1000.0 * margin

@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from nao_imitation_env.balance.phase import SupportPhase
-from nao_imitation_env.balance.planar import inverse, transform_points
+from nao_imitation_env.balance.planar import inverse, rotation
 from nao_imitation_env.control.state import RobotState
 from nao_imitation_env.human import rotations
 from nao_imitation_env.human.segments import segment_index
@@ -108,36 +108,40 @@ class Observer:
         obs[0:24] = q
         if self._q_prev is not None:
             dq = (q - self._q_prev) / self.control_period_s
-            obs[24:48] = np.clip(dq, -self._vmax, self._vmax)
+            obs[24:48] = np.minimum(np.maximum(dq, -self._vmax, out=dq), self._vmax, out=dq)
         self._q_prev = q.copy()
-        w, x, y, z = np.asarray(state.torso_quat_wxyz, dtype=float)
+        w, x, y, z = np.asarray(state.torso_quat_wxyz, dtype=float).tolist()
         # Third row of R (torso -> world), negated: gravity's direction in the torso frame.
-        obs[48:51] = -np.array([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])
+        obs[48:51] = (-2 * (x * z - w * y), -2 * (y * z + w * x), -(1 - 2 * (x * x + y * y)))
         obs[51:54] = state.gyro_torso_rad_s
         if info is not None:
+            # transform_points(inverse(support pose), p) with the rotation made once.
             to_support = inverse(np.asarray(info.support_pose_world, dtype=float))
+            rot_t = rotation(to_support[2]).T
+            offset = to_support[:2]
             polygon = info.polygon_world
-            centre = transform_points(to_support, polygon.centroid_m)
-
-            def rel(p_world: np.ndarray) -> np.ndarray:
-                return transform_points(to_support, p_world[:2]) - centre
-
+            centre = polygon.centroid_m @ rot_t + offset
             com = np.asarray(info.com_plan_world_m, dtype=float)[:2]
-            obs[54:56] = rel(com)
+            obs[54:56] = com @ rot_t + offset - centre
             obs[56] = polygon.signed_distance(com)
             if info.cop_world_m is not None:
                 cop = np.asarray(info.cop_world_m, dtype=float)
-                obs[57:59] = rel(cop)
+                obs[57:59] = cop[:2] @ rot_t + offset - centre
                 obs[59] = polygon.signed_distance(cop)
                 obs[60] = 1.0
             obs[61 + int(SupportPhase(info.support_phase))] = 1.0
-            obs[64:66] = rel(np.asarray(info.com_ref_world_m, dtype=float))
-            obs[66:68] = rel(np.asarray(info.zmp_ref_world_m, dtype=float))
+            for start, p_world in ((64, info.com_ref_world_m), (66, info.zmp_ref_world_m)):
+                p_world = np.asarray(p_world, dtype=float)[:2]
+                obs[start : start + 2] = p_world @ rot_t + offset - centre
         if preview_m is not None:
             obs[68:74] = preview_m
         obs[74] = speed
-        obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
-        return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+        # np.nan_to_num (NaN and +-inf to 0), then np.clip, without their call overhead.
+        bad = ~np.isfinite(obs)
+        if bad.any():
+            obs[bad] = 0.0
+        np.maximum(obs, -OBS_BOUND, out=obs)
+        return np.minimum(obs, OBS_BOUND, out=obs).astype(np.float32)
 
 
 class ComPreview:

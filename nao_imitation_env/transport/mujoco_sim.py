@@ -469,32 +469,39 @@ class MujocoTransport:
             foot_pose[k, 0:2] = d.xpos[bid, 0:2]
             foot_pose[k, 2] = math.atan2(float(rot[3]), float(rot[0]))
             corners[k] = sole_corners_xy(m, d, self._sole_geoms[k])
-        force = np.zeros(2)
-        moment = np.zeros((2, 2))
+        # Per-foot sums in Python floats: the same operations, in the same order, as numpy's
+        # elementwise ones (for a handful of contacts the numpy calls were most of the cost).
+        force = [0.0, 0.0]
+        moment_x, moment_y = [0.0, 0.0], [0.0, 0.0]
         others: list[str] = []
         floor = self._floor_geom
         sole_l, sole_r = self._sole_geoms
         contacts = d.contact  # field arrays over the ncon contacts (no per-contact structs)
-        geom1, geom2, pos = contacts.geom1, contacts.geom2, contacts.pos
-        for i in np.flatnonzero((geom1 == floor) | (geom2 == floor)):
-            g1, g2 = int(geom1[i]), int(geom2[i])
-            other = g2 if g1 == floor else g1
+        geom1, geom2 = contacts.geom1, contacts.geom2
+        on_floor = np.flatnonzero((geom1 == floor) | (geom2 == floor)).tolist()
+        if on_floor:
+            g1s, g2s, pos = geom1.tolist(), geom2.tolist(), contacts.pos.tolist()
+        force6 = self._force6
+        for i in on_floor:
+            g1 = g1s[i]
+            other = g2s[i] if g1 == floor else g1
             if other == sole_l or other == sole_r:
-                mujoco.mj_contactForce(m, d, int(i), self._force6)
+                mujoco.mj_contactForce(m, d, i, force6)
                 # Normal force along the contact frame's first axis (the floor normal, +z).
-                fn = max(0.0, float(self._force6[0]))
+                fn = max(0.0, float(force6[0]))
                 k = 0 if other == sole_l else 1
                 force[k] += fn
-                moment[k] += fn * pos[i, 0:2]
+                moment_x[k] += fn * pos[i][0]
+                moment_y[k] += fn * pos[i][1]
             else:
                 body = int(m.geom_bodyid[other])
                 if body not in self._foot_bodies:
                     name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body)
                     if name not in others:
                         others.append(name)
-        total = float(force.sum())
+        total = force[0] + force[1]
         if total >= MIN_COP_FORCE_N:
-            cop = moment.sum(axis=0) / total
+            cop = np.array([moment_x[0] + moment_x[1], moment_y[0] + moment_y[1]]) / total
         else:
             cop = np.full(2, np.nan)
         return GroundTruth(
@@ -507,7 +514,7 @@ class MujocoTransport:
             sole_world_m=d.site_xpos[self._sole_sites],
             foot_pose_world=foot_pose,
             sole_corners_world_m=corners,
-            foot_force_n=force,
+            foot_force_n=np.array(force),
             cop_world_m=cop,
             floor_contact_bodies=tuple(others),
         )
