@@ -130,3 +130,39 @@ def test_physics_ticks_without_sensors_in_the_substeps_equal_plain_mujoco_steps(
         np.testing.assert_array_equal(sim.data.qvel, data.qvel)
         np.testing.assert_array_equal(sim.data.sensordata, data.sensordata)
     assert model.opt.disableflags == 0  # the model is left as it was
+
+
+def test_best_angle_about_x_equals_the_general_axis_formula():
+    from nao_imitation_env.retarget import geometry as geo
+
+    rng = np.random.default_rng(5)
+    x = np.array([1.0, 0.0, 0.0])
+    mats = [rng.normal(size=(3, 3)) * 10.0 ** rng.uniform(-3, 1) for _ in range(20000)]
+    mats += [geo.rot_x(a) @ geo.rot_y(b) for a, b in rng.uniform(-3.2, 3.2, (2000, 2))]
+    mats += [np.eye(3), geo.rot_y(0.3), np.diag([0.0, 1.0, 1.0])]  # zero entries: fallback
+    for m in mats:
+        assert geo.best_angle_about_x(m) == geo.best_angle_about_unit_axis(m, x)
+
+
+def test_signed_distance_of_one_point_equals_the_nearest_edge_search():
+    """One point inside answers from the half-planes alone; the same number as taking the
+    minimum over them and, outside, the distance to the nearest boundary point."""
+    from nao_imitation_env.balance.phase import SupportPhase
+    from nao_imitation_env.balance.support_polygon import SupportPolygon
+
+    rng = np.random.default_rng(6)
+    inside = outside = 0
+    for k in range(60):
+        left = [rng.uniform(-0.05, 0.05), rng.uniform(0.03, 0.07), rng.uniform(-0.3, 0.3)]
+        right = [rng.uniform(-0.05, 0.05), rng.uniform(-0.07, -0.03), rng.uniform(-0.3, 0.3)]
+        polygon = SupportPolygon.from_feet(SupportPhase(k % 3), np.array(left), np.array(right))
+        for p in rng.uniform(-0.15, 0.15, (50, 2)):
+            p2 = p.reshape(1, 2)
+            d = float(np.min(polygon.offsets_m - p2 @ polygon.normals.T, axis=1)[0])
+            if d < 0.0:
+                d = -float(np.sqrt(polygon._nearest_on_boundary(p2)[1][0]))
+                outside += 1
+            else:
+                inside += 1
+            assert polygon.signed_distance(p) == d
+    assert inside > 100 and outside > 100

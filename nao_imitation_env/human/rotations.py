@@ -52,7 +52,7 @@ def slerp(q0: np.ndarray, q1: np.ndarray, u: float | np.ndarray) -> np.ndarray:
     u = np.asarray(u, dtype=float)[..., None]
     dot = np.sum(q0 * q1, axis=-1, keepdims=True)
     q1 = np.where(dot < 0.0, -q1, q1)
-    dot = np.clip(np.abs(dot), 0.0, 1.0)
+    dot = np.minimum(np.abs(dot), 1.0)  # np.clip(|dot|, 0, 1), without its call overhead
     theta = np.arccos(dot)
     sin_theta = np.sin(theta)
     small = theta < _SLERP_LINEAR_BELOW_RAD

@@ -7,6 +7,7 @@ of motion (``type="normal"``) frames.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -176,10 +177,10 @@ class Take:
         ``slerp(q_i, q_{i+1}, u)``; foot contacts are those of frame i. ``t_s`` outside the take
         is clamped to the first or last frame. ``sample`` is i.
         """
-        if not np.isfinite(t_s):
+        if not math.isfinite(t_s):
             raise ValueError(f"frame_at needs a finite time, got {t_s}")
         times = self.times
-        t = float(np.clip(t_s, times[0], times[-1]))
+        t = float(min(max(t_s, times[0]), times[-1]))  # np.clip of one number
         i = int(np.searchsorted(times, t, side="right")) - 1
         if i >= self.num_frames - 1:
             return self.frame(self.num_frames - 1)

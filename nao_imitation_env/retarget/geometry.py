@@ -82,6 +82,21 @@ def best_angle_about_unit_axis(m: np.ndarray, u: np.ndarray) -> float:
     return math.atan2(float(u @ w), float(m.trace() - u @ m @ u))
 
 
+_X = np.array([1.0, 0.0, 0.0])
+
+
+def best_angle_about_x(m: np.ndarray) -> float:
+    """:func:`best_angle_about_unit_axis` about ``x = (1, 0, 0)``, from plain floats:
+    ``atan2(M21 - M12, tr M - M00)``. The same number: the products with ``x`` only pick
+    entries, and the trace adds the diagonal in order; where a picked entry is zero (the sign
+    of a zero sum could differ) the general function answers."""
+    (m00, _, _), (_, m11, m12), (_, m21, m22) = m.tolist()
+    w_x = m21 - m12
+    if w_x == 0.0 or m00 == 0.0:
+        return best_angle_about_unit_axis(m, _X)
+    return math.atan2(w_x, ((m00 + m11) + m22) - m00)
+
+
 def heading_rotation(forward: np.ndarray) -> np.ndarray:
     """The rotation about the vertical whose x axis is ``forward`` projected on the floor plane."""
     return rot_z(math.atan2(float(forward[1]), float(forward[0])))

@@ -84,7 +84,6 @@ from nao_imitation_env.retarget.keypoints import HumanKeypoints
 from nao_imitation_env.robot import constants as nao
 
 _SQRT2 = math.sqrt(2.0)
-_X = np.array([1.0, 0.0, 0.0])
 #: HipYawPitch axes, left and right (Aldebaran).
 HIP_YAW_PITCH_AXES = (np.array([0.0, 1.0, -1.0]) / _SQRT2, np.array([0.0, 1.0, 1.0]) / _SQRT2)
 _HIP_YAW_PITCH_ROTATIONS = tuple(geo.AxisRotation(a) for a in HIP_YAW_PITCH_AXES)
@@ -178,7 +177,7 @@ def _arm(
     r_d = geo.rot_y(pitch) @ geo.rot_z(line_roll)
     n_ua = _N_UA[k]
     f_ua = kp.aligned[limbs.upper_arm]
-    yaw_twist = geo.best_angle_about_unit_axis(r_d.T @ t.T @ f_ua @ n_ua, _X)
+    yaw_twist = geo.best_angle_about_x(r_d.T @ t.T @ f_ua @ n_ua)
     e_h = (
         _elbow_correction_cached(tuple(calib.forearm_in_upper_arm[k]))
         @ f_ua.T
@@ -194,7 +193,7 @@ def _arm(
     elbow_yaw = geo.wrap_angle(yaw_twist + w * plane)
     r_e = r_d @ geo.rot_x(elbow_yaw) @ geo.rot_z(elbow_roll)
     b_fa = t.T @ kp.aligned[limbs.forearm] @ n_ua @ wrist_npose
-    wrist_yaw = geo.best_angle_about_unit_axis(r_e.T @ b_fa, _X)
+    wrist_yaw = geo.best_angle_about_x(r_e.T @ b_fa)
     return pitch, roll, elbow_yaw, elbow_roll, wrist_yaw
 
 
@@ -225,7 +224,7 @@ def _leg(p: np.ndarray, kp: HumanKeypoints, k: int, hyp: float) -> tuple[float, 
     m = (r_t @ geo.rot_y(knee)).T @ p.T @ kp.aligned[limbs.foot]
     fx = m[:, 0]
     ankle_pitch = math.atan2(-fx[2], fx[0])
-    ankle_roll = geo.best_angle_about_unit_axis(geo.rot_y(ankle_pitch).T @ m, _X)
+    ankle_roll = geo.best_angle_about_x(geo.rot_y(ankle_pitch).T @ m)
     return hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll
 
 
