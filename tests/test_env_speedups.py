@@ -166,3 +166,22 @@ def test_signed_distance_of_one_point_equals_the_nearest_edge_search():
                 inside += 1
             assert polygon.signed_distance(p) == d
     assert inside > 100 and outside > 100
+
+
+def test_keypoints_expressed_in_a_frame_equal_moving_each_point_alone():
+    from nao_imitation_env.retarget import geometry as geo
+    from nao_imitation_env.retarget.calibration import HumanCalibration
+    from nao_imitation_env.retarget.keypoints import human_keypoints
+
+    take = read_mvnx(PROJECT_ROOT / "mocap" / "demo" / "kick.mvnx")
+    calib = HumanCalibration.from_frames([take.frame(0)])
+    rng = np.random.default_rng(7)
+    names = ("hip", "knee", "ankle", "sole", "ball", "shoulder", "elbow", "wrist", "hand")
+    names += ("hip_centre", "shoulder_centre", "head")
+    for i in range(0, take.num_frames, 3):
+        kp = human_keypoints(take.frame(i), calib)
+        r = geo.rot_z(rng.uniform(-3, 3)) @ geo.rot_x(rng.uniform(-0.3, 0.3))
+        o = rng.normal(size=3)
+        moved = kp.expressed_in(r, o)
+        for name in names:
+            np.testing.assert_array_equal(getattr(moved, name), (getattr(kp, name) - o) @ r)

@@ -48,6 +48,9 @@ class Contact:
         self.lift_margin_m = lift_margin_m
         self.phase = SupportPhase.DOUBLE
         self.soles_world: list[pin.SE3] = []
+        # The planar poses of the sole placements they were computed for (several per tick).
+        self._poses_of: tuple[pin.SE3, pin.SE3] | None = None
+        self._poses: tuple[np.ndarray, np.ndarray] | None = None
 
     def reset(self, soles_world: list[pin.SE3]) -> None:
         """Double support on ``soles_world`` (left, right)."""
@@ -55,8 +58,16 @@ class Contact:
         self._set(SupportPhase.DOUBLE)
 
     def sole_poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """(3,) planar poses of the left and right planned soles."""
-        return planar_pose(self.soles_world[0]), planar_pose(self.soles_world[1])
+        """(3,) planar poses of the left and right planned soles (read-only arrays)."""
+        left, right = self.soles_world
+        cached = self._poses_of
+        if cached is None or cached[0] is not left or cached[1] is not right:
+            # A sole moves only by a new placement in soles_world (flat_on_floor makes one).
+            poses = (planar_pose(left), planar_pose(right))
+            for pose in poses:
+                pose.setflags(write=False)
+            self._poses_of, self._poses = (left, right), poses
+        return self._poses
 
     def is_stance(self, k: int) -> bool:
         """Foot ``k`` carries the robot in the current phase."""

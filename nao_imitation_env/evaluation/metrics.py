@@ -225,7 +225,7 @@ class EpisodeMetrics:
                 tick["hand_error_mm"] = 1000.0 * float(err.mean())
         if swing_foot_target_world_m is not None and swing_side in ("left", "right"):
             sole = truth.sole_world_m[0 if swing_side == "left" else 1]
-            err = float(np.linalg.norm(sole - np.asarray(swing_foot_target_world_m)))
+            err = _norm(sole - np.asarray(swing_foot_target_world_m))
             tick["foot_error_mm"] = 1000.0 * err if math.isfinite(err) else None
             if math.isfinite(err) and track:
                 self._foot_sum_m += err
@@ -242,7 +242,7 @@ class EpisodeMetrics:
         com_ref_xy = _NAN2
         if com_ref_world_m is not None:
             com_ref_xy = np.asarray(com_ref_world_m, dtype=float)[:2]
-            err = float(np.linalg.norm(truth.com_world_m[:2] - com_ref_xy))
+            err = _norm(truth.com_world_m[:2] - com_ref_xy)
             tick["com_error_mm"] = 1000.0 * err if math.isfinite(err) else None
             if math.isfinite(err) and track:
                 self._com_sum_m += err
@@ -259,7 +259,7 @@ class EpisodeMetrics:
             elif self._anchor_xy_m[k] is None:
                 self._anchor_xy_m[k] = truth.sole_world_m[k, :2].copy()
             else:
-                slip = float(np.linalg.norm(truth.sole_world_m[k, :2] - self._anchor_xy_m[k]))
+                slip = _norm(truth.sole_world_m[k, :2] - self._anchor_xy_m[k])
                 self._slip_max_m = max(self._slip_max_m, slip)
 
         if self.trace is not None:
@@ -310,6 +310,12 @@ class EpisodeMetrics:
             "fall_reason": self.fall_reason,
             "stance_slip_mm": 1000.0 * self._slip_max_m,
         }
+
+
+def _norm(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a vector, the same number (it is ``sqrt(v . v)``), without its
+    call overhead."""
+    return math.sqrt(float(v @ v))
 
 
 def _mean_mm(total_m: float, count: int) -> float | None:

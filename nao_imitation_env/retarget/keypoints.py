@@ -53,7 +53,12 @@ class HumanKeypoints:
         world: ``p' = R^T (p - o)``, ``R_s' = R^T R_s``. Heights stay as they are."""
         r = np.asarray(rotation, dtype=float)
         o = np.asarray(origin_m, dtype=float)
-        moved = {name: (getattr(self, name) - o) @ r for name in _POINT_FIELDS}
+        # The (2, 3) fields in one product: each row of a matrix product is computed alike
+        # whatever the number of rows (the (3,) points, vector products, are done one by one).
+        pairs = (np.concatenate([getattr(self, name) for name in _PAIR_FIELDS]) - o) @ r
+        moved = {name: pairs[2 * i : 2 * i + 2] for i, name in enumerate(_PAIR_FIELDS)}
+        for name in _SINGLE_FIELDS:
+            moved[name] = (getattr(self, name) - o) @ r
         return HumanKeypoints(
             **moved,
             sole_height_m=self.sole_height_m,
@@ -62,10 +67,8 @@ class HumanKeypoints:
         )
 
 
-_POINT_FIELDS = (
-    "hip", "knee", "ankle", "sole", "ball", "shoulder", "elbow", "wrist", "hand",
-    "hip_centre", "shoulder_centre", "head",
-)  # fmt: skip
+_PAIR_FIELDS = ("hip", "knee", "ankle", "sole", "ball", "shoulder", "elbow", "wrist", "hand")
+_SINGLE_FIELDS = ("hip_centre", "shoulder_centre", "head")
 
 
 # Entry (row-major) r of a unit quaternion's rotation matrix is 2 (q_a + sign q_b) off the diagonal
