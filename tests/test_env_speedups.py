@@ -185,3 +185,35 @@ def test_keypoints_expressed_in_a_frame_equal_moving_each_point_alone():
         moved = kp.expressed_in(r, o)
         for name in names:
             np.testing.assert_array_equal(getattr(moved, name), (getattr(kp, name) - o) @ r)
+
+
+def test_noisy_readings_equal_one_normal_draw_per_reading():
+    """read_state draws the noise of all readings at once; the numbers are those of
+    ``rng.normal(0, sd, k)`` reading by reading."""
+    import copy
+
+    from nao_imitation_env.robot.model import NaoModel
+    from nao_imitation_env.transport.mujoco_sim import MujocoTransport, SensorNoise
+
+    nao = NaoModel.load()
+    noise = SensorNoise.small()
+    noisy = MujocoTransport(nao, seed=11, noise=noise)
+    exact = MujocoTransport(nao, seed=11)
+    for _ in range(5):
+        for sim in (noisy, exact):
+            sim.wait_next_tick()
+        rng = copy.deepcopy(noisy._rng)
+        got, true = noisy.read_state(), exact.read_state()
+        np.testing.assert_array_equal(got.q_rad, true.q_rad + rng.normal(0, noise.encoder_rad, 24))
+        np.testing.assert_array_equal(
+            got.gyro_torso_rad_s, true.gyro_torso_rad_s + rng.normal(0, noise.gyro_rad_s, 3)
+        )
+        np.testing.assert_array_equal(
+            got.accel_torso_m_s2, true.accel_torso_m_s2 + rng.normal(0, noise.accel_m_s2, 3)
+        )
+        for fsr_got, fsr_true in (
+            (got.fsr_left_n, true.fsr_left_n),
+            (got.fsr_right_n, true.fsr_right_n),
+        ):
+            expected = np.maximum(fsr_true + rng.normal(0, noise.fsr_n, 4), 0.0)
+            np.testing.assert_array_equal(fsr_got, expected)

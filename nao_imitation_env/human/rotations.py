@@ -56,6 +56,10 @@ def slerp(q0: np.ndarray, q1: np.ndarray, u: float | np.ndarray) -> np.ndarray:
     theta = np.arccos(dot)
     sin_theta = np.sin(theta)
     small = theta < _SLERP_LINEAR_BELOW_RAD
+    if not small.any():  # the usual case: the np.where below would pick the sine weights
+        w0 = np.sin((1.0 - u) * theta) / sin_theta
+        w1 = np.sin(u * theta) / sin_theta
+        return normalize(w0 * q0 + w1 * q1)
     safe_sin = np.where(small, 1.0, sin_theta)
     w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe_sin)
     w1 = np.where(small, u, np.sin(u * theta) / safe_sin)

@@ -259,6 +259,9 @@ class MujocoTransport:
         self.world: RobotWorld | None = None
         self._world_rng = self._world_stream(seed)
         self._noise_rng: np.random.Generator | None = None
+        # (k,) standard deviations of the noisy readings, for the SensorNoise _noise_for.
+        self._noise_scale = np.zeros(0)
+        self._noise_for: SensorNoise | None = None
         self._closed = False
         self._index_model()
         self._nominal = {
@@ -351,16 +354,28 @@ class MujocoTransport:
         fsr_r = sensors.fsr_n(d, "right")
         n = self.noise
         if n.any:
-            rng = self._rng
+            # One draw for every noisy reading: rng.normal(0, s, k) is 0 + s z of the next k
+            # standard normals, so the readings get the same numbers as from one draw each.
+            if self._noise_for is not n:
+                self._noise_scale = np.concatenate(
+                    [np.full(k, s) for k, s in self._noise_parts() if s]
+                )
+                self._noise_for = n
+            scale = self._noise_scale
+            noise = 0.0 + scale * self._rng.standard_normal(len(scale))
+            at = 0
             if n.encoder_rad:
-                q += rng.normal(0.0, n.encoder_rad, N_JOINTS)
+                q += noise[at : at + N_JOINTS]
+                at += N_JOINTS
             if n.gyro_rad_s:
-                gyro += rng.normal(0.0, n.gyro_rad_s, 3)
+                gyro += noise[at : at + 3]
+                at += 3
             if n.accel_m_s2:
-                accel += rng.normal(0.0, n.accel_m_s2, 3)
+                accel += noise[at : at + 3]
+                at += 3
             if n.fsr_n:
-                fsr_l = np.maximum(fsr_l + rng.normal(0.0, n.fsr_n, 4), 0.0)
-                fsr_r = np.maximum(fsr_r + rng.normal(0.0, n.fsr_n, 4), 0.0)
+                fsr_l = np.maximum(fsr_l + noise[at : at + 4], 0.0)
+                fsr_r = np.maximum(fsr_r + noise[at + 4 : at + 8], 0.0)
         quat = sensors.torso_quat_wxyz(d)
         if self.world is not None:
             quat, gyro, accel, fsr_l, fsr_r = self._robot_readings(quat, gyro, accel, fsr_l, fsr_r)
@@ -520,6 +535,11 @@ class MujocoTransport:
         )
 
     # -- internals -----------------------------------------------------------------------------
+    def _noise_parts(self) -> tuple[tuple[int, float], ...]:
+        """(count, standard deviation) of the readings' noise, in :meth:`read_state`'s order."""
+        n = self.noise
+        return ((N_JOINTS, n.encoder_rad), (3, n.gyro_rad_s), (3, n.accel_m_s2), (8, n.fsr_n))
+
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError("MujocoTransport is closed")
