@@ -19,5 +19,9 @@ def sole_corners_xy(model: mujoco.MjModel, data: mujoco.MjData, geom: int) -> np
     ``corner = centre + R (s * half)`` with ``s`` the signs of the bottom face (s_z = -1).
     """
     rot = data.geom_xmat[geom].reshape(3, 3)
-    local = _CORNER_SIGNS * model.geom_size[geom]
-    return (data.geom_xpos[geom] + local @ rot.T)[:, 0:2]
+    return (data.geom_xpos[geom] + sole_corners_local(model, geom) @ rot.T)[:, 0:2]
+
+
+def sole_corners_local(model: mujoco.MjModel, geom: int) -> np.ndarray:
+    """(4, 3) bottom corners ``s * half`` of the box geom ``geom`` in its own frame."""
+    return _CORNER_SIGNS * model.geom_size[geom]

@@ -48,7 +48,7 @@ from nao_imitation_env.robot.constants import (
 from nao_imitation_env.robot.model import NaoModel
 from nao_imitation_env.robot.sensors import SensorLayout, set_servo_stiffness
 from nao_imitation_env.robot.sensors import mj_id as _id
-from nao_imitation_env.robot.soles import SOLE_GEOMS, sole_corners_xy
+from nao_imitation_env.robot.soles import SOLE_GEOMS, sole_corners_local
 from nao_imitation_env.transport.robot_world import RobotWorld, RobotWorldRanges, play
 
 #: Name of the floor geom in ``models/scene.xml``.
@@ -309,6 +309,8 @@ class MujocoTransport:
             [_id(m, obj.mjOBJ_BODY, FOOT_BODIES[s]) for s in ("left", "right")], dtype=int
         )
         self._sole_geoms = [_id(m, obj.mjOBJ_GEOM, SOLE_GEOMS[s]) for s in ("left", "right")]
+        # The sole boxes' bottom corners in their geom frames (the world draws never resize them).
+        self._sole_corners_local = [sole_corners_local(m, g) for g in self._sole_geoms]
         self._qpos_idx = np.asarray(self.nao.mj_qpos_idx)
         self._qvel_idx = np.asarray(self.nao.mj_qvel_idx)
         self._ctrl_idx = np.asarray(self.nao.ctrl_joint_idx)
@@ -483,7 +485,9 @@ class MujocoTransport:
             rot = d.xmat[bid]
             foot_pose[k, 0:2] = d.xpos[bid, 0:2]
             foot_pose[k, 2] = math.atan2(float(rot[3]), float(rot[0]))
-            corners[k] = sole_corners_xy(m, d, self._sole_geoms[k])
+            geom = self._sole_geoms[k]
+            rot = d.geom_xmat[geom].reshape(3, 3)  # sole_corners_xy, its box corners made once
+            corners[k] = (d.geom_xpos[geom] + self._sole_corners_local[k] @ rot.T)[:, 0:2]
         # Per-foot sums in Python floats: the same operations, in the same order, as numpy's
         # elementwise ones (for a handful of contacts the numpy calls were most of the cost).
         force = [0.0, 0.0]
@@ -492,10 +496,10 @@ class MujocoTransport:
         floor = self._floor_geom
         sole_l, sole_r = self._sole_geoms
         contacts = d.contact  # field arrays over the ncon contacts (no per-contact structs)
-        geom1, geom2 = contacts.geom1, contacts.geom2
-        on_floor = np.flatnonzero((geom1 == floor) | (geom2 == floor)).tolist()
+        g1s, g2s = contacts.geom1.tolist(), contacts.geom2.tolist()
+        on_floor = [i for i, g1 in enumerate(g1s) if g1 == floor or g2s[i] == floor]
         if on_floor:
-            g1s, g2s, pos = geom1.tolist(), geom2.tolist(), contacts.pos.tolist()
+            pos = contacts.pos.tolist()
         force6 = self._force6
         for i in on_floor:
             g1 = g1s[i]
