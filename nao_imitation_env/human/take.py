@@ -177,6 +177,16 @@ class Take:
         ``slerp(q_i, q_{i+1}, u)``; foot contacts are those of frame i. ``t_s`` outside the take
         is clamped to the first or last frame. ``sample`` is i.
         """
+        # The last answer is kept: a loop asks for one time twice (the observation's CoM
+        # preview, then the next tick's frame). Frames are not modified by their users.
+        memo = self.__dict__.get("_frame_at_memo")
+        if memo is not None and memo[0] == t_s:
+            return memo[1]
+        frame = self._frame_at(t_s)
+        object.__setattr__(self, "_frame_at_memo", (t_s, frame))  # frozen: not a field
+        return frame
+
+    def _frame_at(self, t_s: float) -> HumanFrame:
         if not math.isfinite(t_s):
             raise ValueError(f"frame_at needs a finite time, got {t_s}")
         times = self.times

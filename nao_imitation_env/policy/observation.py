@@ -45,7 +45,6 @@ import numpy as np
 from nao_imitation_env.balance.phase import SupportPhase
 from nao_imitation_env.balance.planar import inverse, rotation
 from nao_imitation_env.control.state import RobotState
-from nao_imitation_env.human import rotations
 from nao_imitation_env.human.segments import segment_index
 from nao_imitation_env.human.take import Take
 from nao_imitation_env.robot.constants import V_MAX_RAD_S
@@ -163,20 +162,22 @@ class ComPreview:
         out = np.zeros(2 * len(PREVIEW_S))
         if take.com is None:
             return out
-        com_now, pelvis = self._com_and_pelvis(take_time_s)
-        w, x, y, z = pelvis
+        # The whole frame (Take.frame_at keeps it: the loop's next tick asks for this time).
+        now = take.frame_at(take_time_s)
+        com_now = now.com_world_m
+        w, x, y, z = now.orientations_wxyz[_PELVIS]
         yaw = math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
         c, s = math.cos(-yaw), math.sin(-yaw)
         rot = np.array([[c, -s], [s, c]])
         for k, ahead in enumerate(PREVIEW_S):
-            com_future, _ = self._com_and_pelvis(take_time_s + ahead, pelvis=False)
+            com_future = self._com_at(take_time_s + ahead)
             d = (com_future[:2] - com_now[:2]) @ rot.T
             out[2 * k : 2 * k + 2] = self._hip_ratio * d
         return out
 
-    def _com_and_pelvis(self, t_s: float, pelvis: bool = True):
-        """The CoM (3,) and pelvis orientation (4,) of :meth:`Take.frame_at` at ``t_s``, the
-        same numbers, without interpolating the other segments."""
+    def _com_at(self, t_s: float) -> np.ndarray:
+        """The CoM (3,) of :meth:`Take.frame_at` at ``t_s``, the same numbers, without
+        interpolating the segments."""
         take = self.take
         if not math.isfinite(t_s):
             raise ValueError(f"frame_at needs a finite time, got {t_s}")
@@ -184,14 +185,8 @@ class ComPreview:
         t = min(max(float(t_s), times[0]), times[-1])
         i = bisect.bisect_right(times, t) - 1
         if i >= take.num_frames - 1:
-            i = take.num_frames - 1
-            return take.com[i], take.orientations[i, _PELVIS]
+            return take.com[take.num_frames - 1]
         u = (t - times[i]) / (times[i + 1] - times[i])
         if u == 0.0:
-            return take.com[i], take.orientations[i, _PELVIS]
-        com = (1.0 - u) * take.com[i] + u * take.com[i + 1]
-        if not pelvis:
-            return com, None
-        q0 = take.orientations[i, _PELVIS : _PELVIS + 1]
-        q1 = take.orientations[i + 1, _PELVIS : _PELVIS + 1]
-        return com, rotations.slerp(q0, q1, u)[0]
+            return take.com[i]
+        return (1.0 - u) * take.com[i] + u * take.com[i + 1]
