@@ -255,19 +255,30 @@ class SupportPolygon:
         self._shrunk = {}
 
     def _array(self, name: str) -> np.ndarray:
-        if self._arrays is None:
-            arrays = {
-                "vertices_m": np.array(self._verts, dtype=float).reshape(-1, 2),
-                "normals": np.array(self._norms, dtype=float),
-                "offsets_m": np.array(self._offs, dtype=float),
-                "centroid_m": np.array(self._centroid, dtype=float),
-                "edges": np.array(self._edge_list, dtype=float).reshape(-1, 2),
-            }
-            arrays["edge_len_sq"] = np.einsum("ij,ij->i", arrays["edges"], arrays["edges"])
-            for arr in arrays.values():
-                arr.flags.writeable = False
-            self._arrays = arrays
-        return self._arrays[name]
+        arrays = self._arrays
+        if arrays is None:
+            self._arrays = arrays = {}
+        arr = arrays.get(name)
+        if arr is None:
+            # Made on first use, by group: a point query inside needs the half-planes only.
+            if name in ("normals", "offsets_m"):
+                group = {
+                    "normals": np.array(self._norms, dtype=float),
+                    "offsets_m": np.array(self._offs, dtype=float),
+                }
+            else:
+                edges = np.array(self._edge_list, dtype=float).reshape(-1, 2)
+                group = {
+                    "vertices_m": np.array(self._verts, dtype=float).reshape(-1, 2),
+                    "centroid_m": np.array(self._centroid, dtype=float),
+                    "edges": edges,
+                    "edge_len_sq": np.einsum("ij,ij->i", edges, edges),
+                }
+            for value in group.values():
+                value.flags.writeable = False
+            arrays.update(group)
+            arr = arrays[name]
+        return arr
 
     @property
     def vertices_m(self) -> np.ndarray:
