@@ -219,6 +219,7 @@ class NaoImitationEnv(gym.Env):
         self._renderer = None
         self._figure = None
         self._take_path: Path | None = None
+        self._take_name = ""
         self._sim_seed = 0
 
     @property
@@ -254,6 +255,7 @@ class NaoImitationEnv(gym.Env):
         if self.loop is not None:
             self.loop.close()
         self._take_path = path
+        self._take_name = take_name(path)
         self.loop = ClosedLoop(
             self._take(path), speed, self._sim_seed, nao=self._nao, config=config
         )
@@ -270,7 +272,8 @@ class NaoImitationEnv(gym.Env):
         loop = self.loop
         if loop is None:
             raise RuntimeError("reset() must be called before step()")
-        a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
+        a = np.asarray(action, dtype=float).reshape(2)
+        a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, without its call overhead
         loop.tick(residual_from_action(a, residual_bound_m(loop)))
         obs = observe_loop(self._observer, loop, self._preview)
         tick = dict(loop.metrics.tick)
@@ -280,7 +283,7 @@ class NaoImitationEnv(gym.Env):
         reward = float(sum(terms.values()))
         info = self._info(tick, terms)
         if terminated or truncated:
-            info["episode_metrics"] = loop.result(take_name(self._take_path), "env")
+            info["episode_metrics"] = loop.result(self._take_name, "env")
         return obs, reward, terminated, truncated, info
 
     def render(self):
@@ -340,7 +343,7 @@ class NaoImitationEnv(gym.Env):
             "fell": metrics.fell,
             "fall_time_s": metrics.fall_time_s,
             "limit_violations": metrics.limit_violations,
-            "take": take_name(self._take_path),
+            "take": self._take_name,
             "speed": self.loop.speed,
             "sim_seed": self._sim_seed,
             "world": self.episode_config.world,

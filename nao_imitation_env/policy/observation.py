@@ -64,8 +64,8 @@ _PELVIS = segment_index("Pelvis")
 
 def residual_from_action(action: np.ndarray, bound_m: float = 0.02) -> np.ndarray:
     """(2,) residual CoM offset, support frame, m, from an action in [-1, 1] (clipped)."""
-    a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
-    return a * bound_m
+    a = np.asarray(action, dtype=float).reshape(2)
+    return np.minimum(np.maximum(a, -1.0), 1.0) * bound_m  # np.clip(a, -1, 1) * bound
 
 
 #: Name of this observation layout; a policy file names the layout it was trained on.
