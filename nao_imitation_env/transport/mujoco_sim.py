@@ -48,7 +48,7 @@ from nao_imitation_env.robot.constants import (
 from nao_imitation_env.robot.model import NaoModel
 from nao_imitation_env.robot.sensors import SensorLayout, set_servo_stiffness
 from nao_imitation_env.robot.sensors import mj_id as _id
-from nao_imitation_env.robot.soles import SOLE_GEOMS, sole_corners_xy
+from nao_imitation_env.robot.soles import SOLE_GEOMS, sole_corners_local
 from nao_imitation_env.transport.robot_world import RobotWorld, RobotWorldRanges, play
 
 #: Name of the floor geom in ``models/scene.xml``.
@@ -59,6 +59,7 @@ TORSO_BODY = "torso"
 MIN_COP_FORCE_N = 1e-3
 #: Actuator names of the leg servos end with one of these.
 _LEG_JOINT_ENDINGS = ("HipYawPitch", "HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")
+_SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 #: Clearance (m) between the lowest sole corner and the floor after a randomised reset.
 _RESET_CLEARANCE_M = 1e-4
 
@@ -258,6 +259,9 @@ class MujocoTransport:
         self.world: RobotWorld | None = None
         self._world_rng = self._world_stream(seed)
         self._noise_rng: np.random.Generator | None = None
+        # (k,) standard deviations of the noisy readings, for the SensorNoise _noise_for.
+        self._noise_scale = np.zeros(0)
+        self._noise_for: SensorNoise | None = None
         self._closed = False
         self._index_model()
         self._nominal = {
@@ -305,6 +309,8 @@ class MujocoTransport:
             [_id(m, obj.mjOBJ_BODY, FOOT_BODIES[s]) for s in ("left", "right")], dtype=int
         )
         self._sole_geoms = [_id(m, obj.mjOBJ_GEOM, SOLE_GEOMS[s]) for s in ("left", "right")]
+        # The sole boxes' bottom corners in their geom frames (the world draws never resize them).
+        self._sole_corners_local = [sole_corners_local(m, g) for g in self._sole_geoms]
         self._qpos_idx = np.asarray(self.nao.mj_qpos_idx)
         self._qvel_idx = np.asarray(self.nao.mj_qvel_idx)
         self._ctrl_idx = np.asarray(self.nao.ctrl_joint_idx)
@@ -350,16 +356,28 @@ class MujocoTransport:
         fsr_r = sensors.fsr_n(d, "right")
         n = self.noise
         if n.any:
-            rng = self._rng
+            # One draw for every noisy reading: rng.normal(0, s, k) is 0 + s z of the next k
+            # standard normals, so the readings get the same numbers as from one draw each.
+            if self._noise_for is not n:
+                self._noise_scale = np.concatenate(
+                    [np.full(k, s) for k, s in self._noise_parts() if s]
+                )
+                self._noise_for = n
+            scale = self._noise_scale
+            noise = 0.0 + scale * self._rng.standard_normal(len(scale))
+            at = 0
             if n.encoder_rad:
-                q += rng.normal(0.0, n.encoder_rad, N_JOINTS)
+                q += noise[at : at + N_JOINTS]
+                at += N_JOINTS
             if n.gyro_rad_s:
-                gyro += rng.normal(0.0, n.gyro_rad_s, 3)
+                gyro += noise[at : at + 3]
+                at += 3
             if n.accel_m_s2:
-                accel += rng.normal(0.0, n.accel_m_s2, 3)
+                accel += noise[at : at + 3]
+                at += 3
             if n.fsr_n:
-                fsr_l = np.maximum(fsr_l + rng.normal(0.0, n.fsr_n, 4), 0.0)
-                fsr_r = np.maximum(fsr_r + rng.normal(0.0, n.fsr_n, 4), 0.0)
+                fsr_l = np.maximum(fsr_l + noise[at : at + 4], 0.0)
+                fsr_r = np.maximum(fsr_r + noise[at + 4 : at + 8], 0.0)
         quat = sensors.torso_quat_wxyz(d)
         if self.world is not None:
             quat, gyro, accel, fsr_l, fsr_r = self._robot_readings(quat, gyro, accel, fsr_l, fsr_r)
@@ -410,16 +428,22 @@ class MujocoTransport:
         self._update_push()
         end = self._step + self.substeps
         pending = self._pending
-        while pending and pending[0][0] < end:
-            due, ctrl, stiffness = pending.pop(0)
-            if due > self._step:
-                mujoco.mj_step(m, d, nstep=due - self._step)
-                self._step = due
-            if stiffness != self._stiffness:
-                self.set_stiffness(stiffness)
-            d.ctrl[:] = play(d.ctrl, ctrl, self.world.backlash_rad)
-        if end > self._step:
-            mujoco.mj_step(m, d, nstep=end - self._step)
+        # Sensors feed nothing in the dynamics and are read only after the tick, when
+        # _forward recomputes them: the substeps skip them (the same trajectory, bit for bit).
+        m.opt.disableflags |= _SENSOR_OFF
+        try:
+            while pending and pending[0][0] < end:
+                due, ctrl, stiffness = pending.pop(0)
+                if due > self._step:
+                    mujoco.mj_step(m, d, nstep=due - self._step)
+                    self._step = due
+                if stiffness != self._stiffness:
+                    self.set_stiffness(stiffness)
+                d.ctrl[:] = play(d.ctrl, ctrl, self.world.backlash_rad)
+            if end > self._step:
+                mujoco.mj_step(m, d, nstep=end - self._step)
+        finally:
+            m.opt.disableflags &= ~_SENSOR_OFF
         self._step = end
         self._stale = True
         return float(d.time)
@@ -461,33 +485,42 @@ class MujocoTransport:
             rot = d.xmat[bid]
             foot_pose[k, 0:2] = d.xpos[bid, 0:2]
             foot_pose[k, 2] = math.atan2(float(rot[3]), float(rot[0]))
-            corners[k] = sole_corners_xy(m, d, self._sole_geoms[k])
-        force = np.zeros(2)
-        moment = np.zeros((2, 2))
+            geom = self._sole_geoms[k]
+            rot = d.geom_xmat[geom].reshape(3, 3)  # sole_corners_xy, its box corners made once
+            corners[k] = (d.geom_xpos[geom] + self._sole_corners_local[k] @ rot.T)[:, 0:2]
+        # Per-foot sums in Python floats: the same operations, in the same order, as numpy's
+        # elementwise ones (for a handful of contacts the numpy calls were most of the cost).
+        force = [0.0, 0.0]
+        moment_x, moment_y = [0.0, 0.0], [0.0, 0.0]
         others: list[str] = []
         floor = self._floor_geom
         sole_l, sole_r = self._sole_geoms
         contacts = d.contact  # field arrays over the ncon contacts (no per-contact structs)
-        geom1, geom2, pos = contacts.geom1, contacts.geom2, contacts.pos
-        for i in np.flatnonzero((geom1 == floor) | (geom2 == floor)):
-            g1, g2 = int(geom1[i]), int(geom2[i])
-            other = g2 if g1 == floor else g1
+        g1s, g2s = contacts.geom1.tolist(), contacts.geom2.tolist()
+        on_floor = [i for i, g1 in enumerate(g1s) if g1 == floor or g2s[i] == floor]
+        if on_floor:
+            pos = contacts.pos.tolist()
+        force6 = self._force6
+        for i in on_floor:
+            g1 = g1s[i]
+            other = g2s[i] if g1 == floor else g1
             if other == sole_l or other == sole_r:
-                mujoco.mj_contactForce(m, d, int(i), self._force6)
+                mujoco.mj_contactForce(m, d, i, force6)
                 # Normal force along the contact frame's first axis (the floor normal, +z).
-                fn = max(0.0, float(self._force6[0]))
+                fn = max(0.0, float(force6[0]))
                 k = 0 if other == sole_l else 1
                 force[k] += fn
-                moment[k] += fn * pos[i, 0:2]
+                moment_x[k] += fn * pos[i][0]
+                moment_y[k] += fn * pos[i][1]
             else:
                 body = int(m.geom_bodyid[other])
                 if body not in self._foot_bodies:
                     name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body)
                     if name not in others:
                         others.append(name)
-        total = float(force.sum())
+        total = force[0] + force[1]
         if total >= MIN_COP_FORCE_N:
-            cop = moment.sum(axis=0) / total
+            cop = np.array([moment_x[0] + moment_x[1], moment_y[0] + moment_y[1]]) / total
         else:
             cop = np.full(2, np.nan)
         return GroundTruth(
@@ -500,12 +533,17 @@ class MujocoTransport:
             sole_world_m=d.site_xpos[self._sole_sites],
             foot_pose_world=foot_pose,
             sole_corners_world_m=corners,
-            foot_force_n=force,
+            foot_force_n=np.array(force),
             cop_world_m=cop,
             floor_contact_bodies=tuple(others),
         )
 
     # -- internals -----------------------------------------------------------------------------
+    def _noise_parts(self) -> tuple[tuple[int, float], ...]:
+        """(count, standard deviation) of the readings' noise, in :meth:`read_state`'s order."""
+        n = self.noise
+        return ((N_JOINTS, n.encoder_rad), (3, n.gyro_rad_s), (3, n.accel_m_s2), (8, n.fsr_n))
+
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError("MujocoTransport is closed")
