@@ -192,9 +192,9 @@ class SupportPolygon:
         pts = np.asarray(points_m, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 3:
             raise BalanceInputError(f"support polygon needs (k >= 3, 2) points, got {pts.shape}")
-        if not np.all(np.isfinite(pts)):
+        if not np.isfinite(pts).all():
             raise BalanceInputError("support polygon points must be finite")
-        hull = _hull([(float(x), float(y)) for x, y in pts])
+        hull = _hull([(x, y) for x, y in pts.tolist()])
         if len(hull) < 3:
             raise BalanceInputError("support polygon points are collinear: the polygon has no area")
         self._init_convex(hull, frame, 0.0)
@@ -255,19 +255,30 @@ class SupportPolygon:
         self._shrunk = {}
 
     def _array(self, name: str) -> np.ndarray:
-        if self._arrays is None:
-            arrays = {
-                "vertices_m": np.array(self._verts, dtype=float).reshape(-1, 2),
-                "normals": np.array(self._norms, dtype=float),
-                "offsets_m": np.array(self._offs, dtype=float),
-                "centroid_m": np.array(self._centroid, dtype=float),
-                "edges": np.array(self._edge_list, dtype=float).reshape(-1, 2),
-            }
-            arrays["edge_len_sq"] = np.einsum("ij,ij->i", arrays["edges"], arrays["edges"])
-            for arr in arrays.values():
-                arr.flags.writeable = False
-            self._arrays = arrays
-        return self._arrays[name]
+        arrays = self._arrays
+        if arrays is None:
+            self._arrays = arrays = {}
+        arr = arrays.get(name)
+        if arr is None:
+            # Made on first use, by group: a point query inside needs the half-planes only.
+            if name in ("normals", "offsets_m"):
+                group = {
+                    "normals": np.array(self._norms, dtype=float),
+                    "offsets_m": np.array(self._offs, dtype=float),
+                }
+            else:
+                edges = np.array(self._edge_list, dtype=float).reshape(-1, 2)
+                group = {
+                    "vertices_m": np.array(self._verts, dtype=float).reshape(-1, 2),
+                    "centroid_m": np.array(self._centroid, dtype=float),
+                    "edges": edges,
+                    "edge_len_sq": np.einsum("ij,ij->i", edges, edges),
+                }
+            for value in group.values():
+                value.flags.writeable = False
+            arrays.update(group)
+            arr = arrays[name]
+        return arr
 
     @property
     def vertices_m(self) -> np.ndarray:
@@ -405,6 +416,10 @@ class SupportPolygon:
             d = -np.linalg.norm(p2 - self.centroid_m, axis=1)
         else:
             slack = self.offsets_m - p2 @ self.normals.T  # (k, n)
+            if single:  # the usual query: one point, most often inside (or NaN)
+                nearest = float(slack.min())
+                if not nearest < 0.0:
+                    return nearest
             inside = np.min(slack, axis=1)
             d = inside.copy()
             out = inside < 0.0

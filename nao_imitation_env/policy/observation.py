@@ -43,9 +43,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from nao_imitation_env.balance.phase import SupportPhase
-from nao_imitation_env.balance.planar import inverse, transform_points
+from nao_imitation_env.balance.planar import inverse, rotation
 from nao_imitation_env.control.state import RobotState
-from nao_imitation_env.human import rotations
 from nao_imitation_env.human.segments import segment_index
 from nao_imitation_env.human.take import Take
 from nao_imitation_env.robot.constants import V_MAX_RAD_S
@@ -65,8 +64,8 @@ _PELVIS = segment_index("Pelvis")
 
 def residual_from_action(action: np.ndarray, bound_m: float = 0.02) -> np.ndarray:
     """(2,) residual CoM offset, support frame, m, from an action in [-1, 1] (clipped)."""
-    a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
-    return a * bound_m
+    a = np.asarray(action, dtype=float).reshape(2)
+    return np.minimum(np.maximum(a, -1.0), 1.0) * bound_m  # np.clip(a, -1, 1) * bound
 
 
 #: Name of this observation layout; a policy file names the layout it was trained on.
@@ -108,36 +107,40 @@ class Observer:
         obs[0:24] = q
         if self._q_prev is not None:
             dq = (q - self._q_prev) / self.control_period_s
-            obs[24:48] = np.clip(dq, -self._vmax, self._vmax)
+            obs[24:48] = np.minimum(np.maximum(dq, -self._vmax, out=dq), self._vmax, out=dq)
         self._q_prev = q.copy()
-        w, x, y, z = np.asarray(state.torso_quat_wxyz, dtype=float)
+        w, x, y, z = np.asarray(state.torso_quat_wxyz, dtype=float).tolist()
         # Third row of R (torso -> world), negated: gravity's direction in the torso frame.
-        obs[48:51] = -np.array([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])
+        obs[48:51] = (-2 * (x * z - w * y), -2 * (y * z + w * x), -(1 - 2 * (x * x + y * y)))
         obs[51:54] = state.gyro_torso_rad_s
         if info is not None:
+            # transform_points(inverse(support pose), p) with the rotation made once.
             to_support = inverse(np.asarray(info.support_pose_world, dtype=float))
+            rot_t = rotation(to_support[2]).T
+            offset = to_support[:2]
             polygon = info.polygon_world
-            centre = transform_points(to_support, polygon.centroid_m)
-
-            def rel(p_world: np.ndarray) -> np.ndarray:
-                return transform_points(to_support, p_world[:2]) - centre
-
+            centre = polygon.centroid_m @ rot_t + offset
             com = np.asarray(info.com_plan_world_m, dtype=float)[:2]
-            obs[54:56] = rel(com)
+            obs[54:56] = com @ rot_t + offset - centre
             obs[56] = polygon.signed_distance(com)
             if info.cop_world_m is not None:
                 cop = np.asarray(info.cop_world_m, dtype=float)
-                obs[57:59] = rel(cop)
+                obs[57:59] = cop[:2] @ rot_t + offset - centre
                 obs[59] = polygon.signed_distance(cop)
                 obs[60] = 1.0
             obs[61 + int(SupportPhase(info.support_phase))] = 1.0
-            obs[64:66] = rel(np.asarray(info.com_ref_world_m, dtype=float))
-            obs[66:68] = rel(np.asarray(info.zmp_ref_world_m, dtype=float))
+            for start, p_world in ((64, info.com_ref_world_m), (66, info.zmp_ref_world_m)):
+                p_world = np.asarray(p_world, dtype=float)[:2]
+                obs[start : start + 2] = p_world @ rot_t + offset - centre
         if preview_m is not None:
             obs[68:74] = preview_m
         obs[74] = speed
-        obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
-        return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+        # np.nan_to_num (NaN and +-inf to 0), then np.clip, without their call overhead.
+        bad = ~np.isfinite(obs)
+        if bad.any():
+            obs[bad] = 0.0
+        np.maximum(obs, -OBS_BOUND, out=obs)
+        return np.minimum(obs, OBS_BOUND, out=obs).astype(np.float32)
 
 
 class ComPreview:
@@ -159,20 +162,22 @@ class ComPreview:
         out = np.zeros(2 * len(PREVIEW_S))
         if take.com is None:
             return out
-        com_now, pelvis = self._com_and_pelvis(take_time_s)
-        w, x, y, z = pelvis
+        # The whole frame (Take.frame_at keeps it: the loop's next tick asks for this time).
+        now = take.frame_at(take_time_s)
+        com_now = now.com_world_m
+        w, x, y, z = now.orientations_wxyz[_PELVIS]
         yaw = math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
         c, s = math.cos(-yaw), math.sin(-yaw)
         rot = np.array([[c, -s], [s, c]])
         for k, ahead in enumerate(PREVIEW_S):
-            com_future, _ = self._com_and_pelvis(take_time_s + ahead, pelvis=False)
+            com_future = self._com_at(take_time_s + ahead)
             d = (com_future[:2] - com_now[:2]) @ rot.T
             out[2 * k : 2 * k + 2] = self._hip_ratio * d
         return out
 
-    def _com_and_pelvis(self, t_s: float, pelvis: bool = True):
-        """The CoM (3,) and pelvis orientation (4,) of :meth:`Take.frame_at` at ``t_s``, the
-        same numbers, without interpolating the other segments."""
+    def _com_at(self, t_s: float) -> np.ndarray:
+        """The CoM (3,) of :meth:`Take.frame_at` at ``t_s``, the same numbers, without
+        interpolating the segments."""
         take = self.take
         if not math.isfinite(t_s):
             raise ValueError(f"frame_at needs a finite time, got {t_s}")
@@ -180,14 +185,8 @@ class ComPreview:
         t = min(max(float(t_s), times[0]), times[-1])
         i = bisect.bisect_right(times, t) - 1
         if i >= take.num_frames - 1:
-            i = take.num_frames - 1
-            return take.com[i], take.orientations[i, _PELVIS]
+            return take.com[take.num_frames - 1]
         u = (t - times[i]) / (times[i + 1] - times[i])
         if u == 0.0:
-            return take.com[i], take.orientations[i, _PELVIS]
-        com = (1.0 - u) * take.com[i] + u * take.com[i + 1]
-        if not pelvis:
-            return com, None
-        q0 = take.orientations[i, _PELVIS : _PELVIS + 1]
-        q1 = take.orientations[i + 1, _PELVIS : _PELVIS + 1]
-        return com, rotations.slerp(q0, q1, u)[0]
+            return take.com[i]
+        return (1.0 - u) * take.com[i] + u * take.com[i + 1]
