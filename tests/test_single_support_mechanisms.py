@@ -127,16 +127,22 @@ def test_a_recorded_lift_is_prepared_so_the_robot_lifts_with_the_human(nao):
     assert recorded.record["foot_error_mm"] < live.record["foot_error_mm"] - 5.0
 
 
-def test_the_lift_preview_announces_the_next_lift_within_its_lead():
-    double, left = int(SupportPhase.DOUBLE), int(SupportPhase.LEFT)
-    right = int(SupportPhase.RIGHT)
+def test_the_lift_preview_announces_the_next_long_lift_within_its_lead():
+    double, left, right = (int(p) for p in SupportPhase)
     phases = np.array([double] * 30 + [left] * 10 + [double] * 10 + [right] * 3 + [double] * 9)
-    preview = LiftPreview(phases, dt_s=0.02, lead_s=0.2, min_single_s=0.1)  # 10 ticks, 5 ticks
-    assert preview.upcoming(0) is None and preview.upcoming(19) is None
-    assert preview.upcoming(20) == SupportPhase.LEFT and preview.upcoming(29) == SupportPhase.LEFT
-    # A single support too short to prepare (3 ticks) is not announced.
-    assert preview.upcoming(45) is None
-    assert preview.upcoming(-1) is None and preview.upcoming(len(phases)) is None
+    # Samples 0.02 s of take time apart; 0.2 s of lead (10 samples at 1x), 0.1 s the shortest.
+    preview = LiftPreview(phases, sample_s=0.02, start_s=1.0, lead_s=0.2, min_single_s=0.1)
+
+    def at(i: int, speed: float = 1.0) -> SupportPhase | None:
+        return preview.upcoming(1.0 + 0.02 * i, speed)
+
+    assert at(0) is None and at(19) is None
+    assert at(20) == SupportPhase.LEFT and at(29) == SupportPhase.LEFT
+    # Played twice as fast, the lead covers twice as much take time.
+    assert at(10, speed=2.0) == SupportPhase.LEFT and at(9, speed=2.0) is None
+    # A single support too short to prepare (3 samples: 0.06 s) is not announced.
+    assert at(45) is None
+    assert preview.upcoming(0.5, 1.0) is None and at(len(phases)) is None
     with pytest.raises(ValueError):
         LiftPreview(phases, 0.02, lead_s=-1.0)
 

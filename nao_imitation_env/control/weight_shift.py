@@ -4,10 +4,11 @@ A person shifts the weight and lifts the foot at once; NAO must have its CoM ove
 foot first (the lift waits for it, :class:`~nao_imitation_env.control.contact.Contact` and the
 feasibility guard), so a lift the robot sees only when the human makes it comes late, with the
 human's foot already high. A recording knows its future: :class:`LiftPreview` holds the
-retargeter's support phase at every control tick of the take played at its speed,
-``phi_k = phase(targets(t_0 + k dt))``, and tells the controller, at tick ``k``, the first single
-support phase among ``phi_{k+1} .. phi_{k+N}``, ``N = round(lead_s / dt)``, that starts a single
-support of at least ``min_single_s``: the lift the human makes within ``lead_s`` of robot time.
+retargeter's support phase of the take at ``sample_s`` steps of take time,
+``phi_i = phase(targets(t_0 + i h))``, once per take, and tells the controller, at take time
+``t`` played at speed ``s``, the first single-support phase after ``t`` that the human enters
+within ``lead_s`` of robot time (``s lead_s`` of take time) and that lasts at least
+``min_single_s`` of robot time (``s min_single_s`` of take time).
 The controller then moves the CoM reference into that stance foot while both feet are still
 down (the same transfer as for a lift the targets already ask for), so the lift can start when
 the human's does. A shorter single support is not prepared: it is over before a shifted weight
@@ -32,76 +33,83 @@ from nao_imitation_env.retarget import RetargetConfig, Retargeter
 
 
 class LiftPreview:
-    """The upcoming lifts of a take played at ``speed`` (see the module docstring).
+    """The upcoming lifts of a take (see the module docstring).
 
     Args:
-        phases: (K,) the targets' support phase (SupportPhase values) at the take's control
-            ticks, tick 0 the take's first frame.
-        dt_s: the control period.
+        phases: (K,) the targets' support phase (SupportPhase values) at take times
+            ``start_s + i sample_s``.
+        sample_s: take time between two phases.
+        start_s: take time of the first phase.
         lead_s: how far ahead a lift is announced, s of robot time.
-        min_single_s: only a lift into a single support at least this long is announced.
+        min_single_s: only a lift into a single support at least this long (robot time) is
+            announced.
     """
 
     def __init__(
         self,
         phases: np.ndarray,
-        dt_s: float,
+        sample_s: float,
+        start_s: float = 0.0,
         lead_s: float = 0.4,
         min_single_s: float = 0.8,
     ) -> None:
         for name, value in (("lead_s", lead_s), ("min_single_s", min_single_s)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if not (math.isfinite(sample_s) and sample_s > 0.0):
+            raise ValueError(f"sample_s must be > 0, got {sample_s!r}")
         self.phases = np.asarray(phases, dtype=int)
-        self.dt_s = float(dt_s)
-        self.horizon = round(lead_s / dt_s)
-        # The first tick of each long enough single support.
-        starts = []
+        self.sample_s = float(sample_s)
+        self.start_s = float(start_s)
+        self.lead_s = float(lead_s)
+        self.min_single_s = float(min_single_s)
+        # The single supports as (first sample, number of samples, phase).
+        runs = []
         k, n = 0, len(self.phases)
         while k < n:
             j = k
             while j < n and self.phases[j] == self.phases[k]:
                 j += 1
-            if self.phases[k] != int(SupportPhase.DOUBLE) and (j - k) * dt_s >= min_single_s - 1e-9:
-                starts.append(k)
+            if self.phases[k] != int(SupportPhase.DOUBLE):
+                runs.append((k, j - k, int(self.phases[k])))
             k = j
-        # Index of the next announced lift after each tick (len(phases) if none).
-        single = np.array(starts, dtype=int)
-        nxt = np.full(len(self.phases) + 1, len(self.phases))
-        pos = np.searchsorted(single, np.arange(len(self.phases)), side="right")
-        has = pos < len(single)
-        nxt[: len(self.phases)][has] = single[pos[has]]
-        self._next_single = nxt
+        self._runs = runs
+        self._run_starts = np.array([r[0] for r in runs], dtype=int)
 
     @classmethod
     def of_take(
         cls,
         take: Take,
-        speed: float,
-        dt_s: float,
         config: RetargetConfig | None = None,
+        sample_s: float = 0.02,
         lead_s: float = 0.4,
         min_single_s: float = 0.8,
     ) -> LiftPreview:
-        """Retarget ``take`` at ``speed`` once, at every control tick, for its phases."""
-        source = TakeSource(take, speed=speed, start_s=0.0)
-        n_ticks = int(math.floor(source.duration_s / dt_s)) + 1
+        """Retarget ``take`` once at ``sample_s`` steps of take time for its phases."""
+        source = TakeSource(take, speed=1.0, start_s=0.0)
+        n = int(math.floor(source.duration_s / sample_s)) + 1
         retargeter = Retargeter(config=config)
-        phases = np.zeros(n_ticks, dtype=int)
+        phases = np.zeros(n, dtype=int)
         last = int(SupportPhase.DOUBLE)
-        for k in range(n_ticks):
-            targets = retargeter.step(source.latest(k * dt_s))
+        for k in range(n):
+            targets = retargeter.step(source.latest(k * sample_s))
             if targets is not None:
                 last = int(targets.support_phase)
             phases[k] = last
-        return cls(phases, dt_s, lead_s, min_single_s)
+        return cls(phases, sample_s, take.start_s, lead_s, min_single_s)
 
-    def upcoming(self, tick: int) -> SupportPhase | None:
-        """The single-support phase the targets enter within ``lead_s`` after ``tick``, or None
-        (no lift ahead, or ``tick`` outside the take)."""
-        if tick < 0 or tick >= len(self.phases):
+    def upcoming(self, take_time_s: float, speed: float) -> SupportPhase | None:
+        """The single-support phase the human enters within ``lead_s`` (robot time) after take
+        time ``take_time_s`` played at ``speed``, if it lasts ``min_single_s``; else None."""
+        i = (take_time_s - self.start_s) / self.sample_s
+        if not (math.isfinite(i) and 0.0 <= i < len(self.phases)):
             return None
-        k = int(self._next_single[tick])
-        if k >= len(self.phases) or k - tick > self.horizon:
-            return None
-        return SupportPhase(int(self.phases[k]))
+        first = int(np.searchsorted(self._run_starts, math.floor(i), side="right"))
+        horizon = self.lead_s * speed / self.sample_s
+        shortest = self.min_single_s * speed / self.sample_s - 1e-9
+        for start, length, phase in self._runs[first:]:
+            if start - i > horizon + 1e-6:
+                return None
+            if length >= shortest:
+                return SupportPhase(phase)
+        return None

@@ -124,6 +124,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from nao_imitation_env.control.weight_shift import LiftPreview
 from nao_imitation_env.evaluation.episode import ClosedLoop, EpisodeConfig
 from nao_imitation_env.evaluation.metrics import TICK_METRIC_NAMES
 from nao_imitation_env.evaluation.policy import observe_loop, residual_bound_m
@@ -216,6 +217,7 @@ class NaoImitationEnv(gym.Env):
         self._observer = Observer(1.0 / self.episode_config.control_rate_hz)
         self._preview: ComPreview | None = None
         self.loop: ClosedLoop | None = None
+        self._lift_cache: dict[Path, LiftPreview] = {}
         self._renderer = None
         self._figure = None
         self._take_path: Path | None = None
@@ -259,6 +261,7 @@ class NaoImitationEnv(gym.Env):
         self.loop = ClosedLoop(
             self._take(path), speed, self._sim_seed, nao=self._nao, config=config
         )
+        self.loop.lifts = self._lifts(path)
         self.loop.reset()
         self._observer.control_period_s = self.loop.sim.control_period_s
         self._observer.reset()
@@ -320,6 +323,13 @@ class NaoImitationEnv(gym.Env):
         if path not in self._take_cache:
             self._take_cache[path] = read_mvnx(path)
         return self._take_cache[path]
+
+    def _lifts(self, path: Path) -> LiftPreview:
+        """The take's upcoming lifts, retargeted once per take (any speed reads them)."""
+        if path not in self._lift_cache:
+            retarget = self.loop.controller.config.retarget
+            self._lift_cache[path] = LiftPreview.of_take(self._take(path), retarget)
+        return self._lift_cache[path]
 
     def _reward_terms(self, tick: dict[str, Any], fell: bool, action: np.ndarray):
         """The weighted reward terms of the module docstring, from this tick's metrics."""

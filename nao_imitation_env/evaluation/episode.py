@@ -189,7 +189,6 @@ class ClosedLoop:
         self.truth: GroundTruth | None = None
         self.to_world: _ToWorld | None = None
         self._held_ticks = 0
-        self._period_s = self.sim.control_period_s
         #: The take's upcoming lifts (a recording knows its future; computed at the first reset
         #: unless set before it), which the controller shifts its weight for.
         self.lifts: LiftPreview | None = None
@@ -216,9 +215,7 @@ class ClosedLoop:
         self._preroll()
         self.source = TakeSource(self.take, self.speed, start_s=sim.time_s)
         if self.lifts is None:
-            self.lifts = LiftPreview.of_take(
-                self.take, self.speed, sim.control_period_s, self.controller.config.retarget
-            )
+            self.lifts = LiftPreview.of_take(self.take, self.controller.config.retarget)
         self.metrics = EpisodeMetrics(
             sim.control_period_s,
             start_time_s=sim.time_s,
@@ -253,7 +250,9 @@ class ClosedLoop:
             self.frame,
             self.state,
             residual_com_m=residual_com_m,
-            lift_ahead=self.lifts.upcoming(round((sim.time_s - source.start_s) / self._period_s)),
+            lift_ahead=None
+            if self.settling
+            else self.lifts.upcoming(source.take_time(sim.time_s), self.speed),
         )
         sim.send(command)
         sim.wait_next_tick()
