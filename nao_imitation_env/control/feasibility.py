@@ -30,6 +30,10 @@ distance of ``xi`` to the stance sole (positive inside).
   until the capture point is back over the stance sole by ``free_margin_m`` for
   ``recover_s``.
 
+Near the floor the target comes down softly: its downward speed is at most ``v_td + z / tau_td``
+(``touchdown_speed_m_s``, ``touchdown_time_constant_s``; ``z`` the target's height), so the foot
+meets the floor at ``v_td`` instead of the swing's full speed.
+
 The sole's orientation follows the human's at a bounded angular speed, ``R <- R exp(min(1,
 w_max dt / theta) log(R^T R_h))`` with ``theta = |log(R^T R_h)|``, and near the floor it is kept
 flat: ``R_h`` is blended from level to the human's by ``min(1, z / flat_below_m)`` (a sole
@@ -79,6 +83,8 @@ class FeasibilityConfig:
             vertical.
         swing_reach_m: the longest hip-to-sole distance of a target.
         flat_below_m: below this height the sole's target orientation is blended to level.
+        touchdown_speed_m_s: the target's downward speed bound at the floor.
+        touchdown_time_constant_s: above the floor the bound grows by the height over this.
     """
 
     free_margin_m: float = 0.015

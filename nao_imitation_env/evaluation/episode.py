@@ -3,7 +3,8 @@
 Per control tick (period T, 20 ms at 50 Hz), top to bottom::
 
     frame   = source.latest(t)                       # TakeSource: the take at speed s
-    command = controller.step(frame, state, residual_com_m)   # ends in its SafetyLayer
+    command = controller.step(frame, state, residual_com_m,   # ends in its SafetyLayer
+                              lift_ahead)            # the take's next lift (LiftPreview)
     sim.send(command); sim.wait_next_tick()          # physics: T / dt steps
     state   = sim.read_state()                       # encoders, IMU, FSRs (no ground truth)
     metrics.add(sim.ground_truth(), what the controller aimed at, the command sent)
