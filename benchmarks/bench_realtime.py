@@ -2,14 +2,19 @@
 
 Run from the project root::
 
-    python benchmarks/bench_realtime.py [--seconds 60] [--rate 50] [--take TAKE.mvnx]
+    python benchmarks/bench_realtime.py [--seconds 60] [--rate 50] [--stream-rate 240]
+        [--take TAKE.mvnx] [--no-wait]
 
-Processes: ``nao-imitate stream TAKE --loop --hold 2.5`` plays MVN Analyze (UDP), this process
-runs the real-time loop (listener -> controller -> NaoqiTransport), ``nao-imitate standin``
-is the robot (libqi, MuJoCo). Printed: tick time (compute per tick), latency (command handed to
-the transport minus the arrival of the datagram whose pose it used; and the processing part of
-it, after the tick started), median, p99 and max, and the deadline misses; beside them the
-blocking ``setAngles`` round trip of 24 joints to the same stand-in, measured in the same run
+Processes: ``nao-imitate stream TAKE --loop --hold 2.5 [--rate HZ]`` plays MVN Analyze (UDP; at
+the take's rate, 60 Hz as Awinda, or resampled, 240 Hz as an MVN Link suit), this process runs
+the real-time loop (listener -> controller -> NaoqiTransport), ``nao-imitate standin`` is the
+robot (libqi, MuJoCo). ``--no-wait``: the ticks take the newest pose at once instead of waiting
+for the next one. Printed: tick time (compute per tick, without its waits) and when the tick's
+work ended after its due time; latency (command handed to the transport minus the arrival of
+the datagram whose pose it used) and its parts: before the tick was ready for the pose (the
+pose waiting for a tick and its sensor read), from the pose to the loop taking it, and the
+controller; median, p99 and max, and the deadline misses; beside them the blocking
+``setAngles`` round trip of 24 joints to the same stand-in, measured in the same run
 (``bench_naoqi.measure``).
 """
 
@@ -45,6 +50,8 @@ def main() -> None:
         "--take", default=str(ROOT / "mocap" / "demo" / "both_arms_raise.mvnx"), help="MVNX take"
     )
     parser.add_argument("--samples", type=int, default=1000, help="baseline round trips")
+    parser.add_argument("--stream-rate", type=float, default=None, help="stream --rate HZ")
+    parser.add_argument("--no-wait", action="store_true", help="take the newest pose at once")
     args = parser.parse_args()
 
     robot = StandinProcess().start()
@@ -56,15 +63,24 @@ def main() -> None:
         nao = NaoModel.load()
         transport = NaoqiTransport(robot.url, control_rate_hz=args.rate)
         transport.connect()
+        rate = [] if args.stream_rate is None else ["--rate", f"{args.stream_rate:g}"]
         stream = subprocess.Popen(
             [sys.executable, "-m", "nao_imitation_env.cli", "stream", args.take, "--loop",
-             "--hold", "2.5", "--to", f"127.0.0.1:{source.address[1]}"],
+             "--hold", "2.5", *rate, "--to", f"127.0.0.1:{source.address[1]}"],
             env=env, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         controller = Controller(nao, ControllerConfig(control_rate_hz=args.rate))
-        loop = RealtimeLoop(transport, controller, source, LoopConfig(duration_s=args.seconds))
+        config = LoopConfig(duration_s=args.seconds, wait_for_pose=not args.no_wait)
+        counted = []  # the ticks that counted a latency
+
+        def keep(loop: RealtimeLoop) -> None:
+            if loop.last.latency_s is not None:
+                counted.append(loop.last)
+
+        loop = RealtimeLoop(transport, controller, source, config, on_tick=keep)
         started = time.monotonic()
         r = loop.run()
+        stream_period = source.period_s()
     finally:
         if stream is not None:
             stream.terminate()
@@ -78,24 +94,47 @@ def main() -> None:
     stats = loop.stats
     print(
         f"real-time loop at {args.rate:g} Hz for {time.monotonic() - started:.1f} s "
-        f"({r['ticks']} ticks, take {Path(args.take).name} looped, stand-in NAO on loopback)"
+        f"({r['ticks']} ticks, take {Path(args.take).name} looped, stand-in NAO on loopback), "
+        f"stream at {1.0 / stream_period:.1f} Hz, "
+        + ("ticks take the newest pose at once" if args.no_wait else "ticks wait for the next pose")
     )
     print(f"deadline misses {r['deadline_misses']}, stop {r['stop_reason']}, fell {r['fell']}")
     tick = np.array(stats.tick_s) * 1e3
+    end = np.array(stats.tick_end_s) * 1e3
     latency = np.array(stats.latency_s) * 1e3
-    processing = np.array(stats.processing_s) * 1e3
+    parts = np.array([latency_parts(rec, loop.start_s) for rec in counted]) * 1e3
     for name, v in (
         ("tick (read, controller, send, bookkeeping)", tick),
+        ("tick's work ended after its due time", end),
         ("latency (datagram arrival -> command)", latency),
-        ("  of it after the tick started", processing),
+        ("  pose before the tick was ready for it", parts[:, 0]),
+        ("  pose ready -> loop has it", parts[:, 1]),
+        ("  controller (loop has it -> command)", parts[:, 2]),
+        ("robot state read -> pose taken", parts[:, 3]),
         ("baseline: setAngles 24 joints, blocking", baseline),
     ):
         print(row(name, np.median(v), np.percentile(v, 99), v.max()))
+    fresh = np.mean(parts[:, 0] == 0.0)
+    print(
+        f"poses used {len(counted)} of {r['ticks']} ticks; {100 * fresh:.1f} % of them arrived "
+        f"after their tick had read the robot state (taken fresh)"
+    )
     for name, value in r["stage_ms_median"].items():
         print(f"  stage {name:<30} {value:6.3f} ms")
     print(
         f"latency p99 / setAngles median: x{np.percentile(latency, 99) / np.median(baseline):.1f}"
     )
+
+
+def latency_parts(record, start_s: float) -> tuple[float, float, float, float]:
+    """A counted latency split, s: (the pose before the tick was ready for it, from then to the
+    loop having it, the controller), and the age of the robot state when the pose was taken."""
+    st = record.stages_s
+    arrival = record.pose.arrival_s
+    read_end = start_s + record.time_s + st["read_wait"] + st["state"]
+    ready = read_end + st["prepare"]
+    taken = ready + st["pose_wait"]
+    return max(0.0, ready - arrival), taken - max(ready, arrival), st["control"], taken - read_end
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ from nao_imitation_env.human.addresses import parse_host_port
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.listener import MvnListener
 from nao_imitation_env.human.mvnx import read_mvnx
-from nao_imitation_env.human.replayer import MvnReplayer
+from nao_imitation_env.human.replayer import MvnReplayer, resampled
 
 
 def synthetic_frames(n: int, rate_hz: float = 60.0) -> list[HumanFrame]:
@@ -196,3 +196,29 @@ def test_bad_targets_speeds_and_values_are_clear_errors():
             raw.setblocking(False)
             with pytest.raises(BlockingIOError):
                 raw.recv(65535)  # nothing half-sent for the refused frames
+
+
+def test_a_resampled_take_has_the_new_rate_over_the_same_span_and_passes_through_its_frames(
+    real_takes_dir,
+):
+    take = read_mvnx(real_takes_dir / "left_arm_up.mvnx")
+    fast = resampled(take, 240.0)
+    assert fast.frame_rate == 240.0
+    assert fast.num_frames == math.floor(take.duration_s * 240 + 1e-9) + 1
+    np.testing.assert_allclose(np.diff(fast.times), 1 / 240, atol=1e-12)
+    assert fast.times[0] == take.times[0] and fast.times[-1] <= take.times[-1]
+    # Between two frames of the take: its interpolation; on a frame: that frame.
+    for k in (0, 37, 401, fast.num_frames - 1):
+        at = take.frame_at(float(fast.times[k]))
+        np.testing.assert_allclose(fast.positions[k], at.positions_world_m)
+        np.testing.assert_allclose(fast.orientations[k], at.orientations_wxyz)
+        np.testing.assert_allclose(fast.joint_angles[k], at.joint_angles_rad)
+        np.testing.assert_allclose(fast.com[k], at.com_world_m)
+    np.testing.assert_allclose(fast.positions[0], take.positions[0])
+    # Nothing moves faster than in the take: the hands' path is the same.
+    hand = take.segment_names.index("RightHand")
+    slow_path = np.linalg.norm(np.diff(take.positions[:, hand], axis=0), axis=1).sum()
+    fast_path = np.linalg.norm(np.diff(fast.positions[:, hand], axis=0), axis=1).sum()
+    assert fast_path == pytest.approx(slow_path, rel=0.02)
+    with pytest.raises(NaoImitationError, match="frame rate"):
+        resampled(take, 0.0)

@@ -141,9 +141,27 @@ def test_stream_sends_every_frame_of_a_take(take, real_takes_dir):
         assert frame.time_s == round(sent.time_s * 1000) / 1000
 
 
+def test_stream_rate_resamples_the_take_as_a_240_hz_suit_streams_it(take, real_takes_dir):
+    with MvnListener(port=0) as listener:
+        done = subprocess.run(
+            [*CLI, "stream", str(real_takes_dir / "test_mocap.mvnx"), "--to",
+             f"127.0.0.1:{listener.port}", "--speed", "3", "--rate", "240"],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        n = int(round(take.duration_s * 240)) + 1  # the same span, four frames per frame
+        assert "at 240 Hz (resampled from 60 Hz)" in done.stderr
+        assert f"sent {n} samples ({3 * n} datagrams" in done.stderr
+        last = listener.wait_for_sample(n - 2, timeout_s=10.0, complete=True)
+        stats = listener.stats()
+    assert (stats.samples, stats.lost, stats.rejected) == (n, 0, 0)
+    assert last.frame.time_s == pytest.approx(take.times[-1], abs=1e-3)
+
+
 @pytest.mark.parametrize(
     "args, words",
     [
+        (["--to", "127.0.0.1:9763", "--rate", "0"], "--rate 0.0: must be a frame rate"),
         (["--to", "127.0.0.1"], "expected HOST:PORT"),
         (["--to", "127.0.0.1:99999"], "outside 1..65535"),
         (["--to", "127.0.0.1:9763", "--speed", "0"], "--speed 0.0: must be a positive number"),

@@ -17,6 +17,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--speed", type=float, default=1.0, help="playback speed, times real time (default 1)"
     )
+    parser.add_argument(
+        "--rate", type=float, default=None, metavar="HZ",
+        help="resample the take to HZ frames per second (an MVN Link suit streams at 240 Hz, "
+        "Awinda at 60 Hz; default: the take's own rate)",
+    )  # fmt: skip
     parser.add_argument("--loop", action="store_true", help="start again after the last frame")
     parser.add_argument(
         "--hold", type=float, default=0.0, metavar="S",
@@ -36,7 +41,7 @@ def main(args: argparse.Namespace) -> int:
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.human.addresses import parse_host_port
     from nao_imitation_env.human.mvnx import read_mvnx
-    from nao_imitation_env.human.replayer import MvnReplayer, held_then_played
+    from nao_imitation_env.human.replayer import MvnReplayer, held_then_played, resampled
 
     if not (math.isfinite(args.speed) and args.speed > 0.0):
         raise NaoImitationError(f"--speed {args.speed}: must be a positive number")
@@ -45,11 +50,17 @@ def main(args: argparse.Namespace) -> int:
         raise NaoImitationError(f"--character {args.character}: must be 0..255")
     if not (math.isfinite(args.hold) and args.hold >= 0.0):
         raise NaoImitationError(f"--hold {args.hold}: must be a number >= 0")
+    if args.rate is not None and not (math.isfinite(args.rate) and 0.0 < args.rate <= 1000.0):
+        raise NaoImitationError(f"--rate {args.rate}: must be a frame rate in (0, 1000] Hz")
     take = read_mvnx(args.file)
+    note = ""
+    if args.rate is not None:
+        note = f" (resampled from {take.frame_rate:g} Hz)"
+        take = resampled(take, args.rate)
     frames = held_then_played(take, args.hold) if args.hold > 0.0 else take
     loop = " in a loop (Ctrl-C stops)" if args.loop else ""
     print(
-        f"streaming {args.file}: {take.num_frames} frames at {take.frame_rate:g} Hz x "
+        f"streaming {args.file}: {take.num_frames} frames at {take.frame_rate:g} Hz{note} x "
         f"{args.speed:g} to {host}:{port}{loop}",
         file=sys.stderr,
         flush=True,

@@ -31,6 +31,7 @@ from nao_imitation_env.human import mxtp
 from nao_imitation_env.human.addresses import parse_host_port, resolve_ipv4
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.segments import NUM_SEGMENTS
+from nao_imitation_env.human.take import Take
 
 _BODY_IDS = np.arange(1, NUM_SEGMENTS + 1)
 
@@ -232,3 +233,34 @@ def held_then_played(take, hold_s: float) -> list[HumanFrame]:
         f = take.frame(i)
         frames.append(dataclasses.replace(f, time_s=n * dt + f.time_s - t0, sample=n + i))
     return frames
+
+
+def resampled(take: Take, rate_hz: float) -> Take:
+    """The take at ``rate_hz`` frames per second: frames at ``t_0 + k / rate_hz`` up to the last
+    frame's time, each :meth:`Take.frame_at` (positions, CoM and joint angles interpolated
+    linearly, orientations by slerp, foot contacts of the frame before); the fields a stream
+    does not carry (velocities, accelerations, XZY angles) are dropped. E.g. a 60 Hz take
+    streamed as an MVN Link suit does, at 240 Hz."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0.0):
+        raise NaoImitationError(f"frame rate must be a positive number, got {rate_hz}")
+    n = int(math.floor(take.duration_s * rate_hz + 1e-9)) + 1
+    times = take.start_s + np.arange(n) / rate_hz
+    frames = [take.frame_at(float(t)) for t in times]
+
+    def stacked(name: str) -> np.ndarray:
+        return np.stack([getattr(f, name) for f in frames])
+
+    return Take(
+        frame_rate=float(rate_hz),
+        times=times,
+        positions=stacked("positions_world_m"),
+        orientations=stacked("orientations_wxyz"),
+        segment_names=take.segment_names,
+        joint_names=take.joint_names,
+        joint_angles=None if take.joint_angles is None else stacked("joint_angles_rad"),
+        com=None if take.com is None else stacked("com_world_m"),
+        foot_contacts=None if take.foot_contacts is None else stacked("foot_contacts"),
+        calibration=take.calibration,
+        points=take.points,
+        metadata=take.metadata,
+    )

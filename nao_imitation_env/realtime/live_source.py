@@ -3,7 +3,9 @@
 Both give, at every tick and without blocking, the newest pose (:class:`LivePose`: the frame and
 the clock time its last datagram arrived, so the loop knows its age and its latency), and a
 :class:`~nao_imitation_env.retarget.HumanCalibration` once the person has stood in the N-pose
-for ``calibration_s`` at the start:
+for ``calibration_s`` at the start. A stream also forecasts its next pose (the last arrival plus the
+median interval ``P`` of the last ``ARRIVALS_KEPT`` arrivals, and ``P``) and lets the loop wait,
+bounded, for a pose that arrives after a given time:
 
 * :class:`LiveSource` wraps :class:`~nao_imitation_env.human.listener.MvnListener`. A pose is
   taken once it is complete (its own joint angles and CoM arrived) or superseded by a newer
@@ -12,7 +14,7 @@ for ``calibration_s`` at the start:
 * :class:`TakeReplay` plays a take at ``speed``: a person holding the take's first frame for
   ``hold_s`` (one new frame a tick, as a stream of someone standing still), then the take.
   The calibration is the first frame's, as :class:`~nao_imitation_env.control.Controller`
-  takes it in a closed-loop episode.
+  takes it in a closed-loop episode. Its poses are made when polled: none is ever waited for.
 
 Times are ``time.monotonic`` seconds.
 """
@@ -20,11 +22,15 @@ Times are ``time.monotonic`` seconds.
 from __future__ import annotations
 
 import dataclasses
+import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Protocol
+
+import numpy as np
 
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.listener import ListenerStats, MvnListener, StreamSample
@@ -34,6 +40,8 @@ from nao_imitation_env.retarget.calibration import CalibrationError, HumanCalibr
 
 #: Seconds of N-pose at the start of a stream that the calibration averages.
 CALIBRATION_S = 1.0
+#: Arrival times kept to measure the stream's period.
+ARRIVALS_KEPT = 33
 
 
 @dataclass(frozen=True)
@@ -54,6 +62,16 @@ class RealtimeSource(Protocol):
 
     def poll(self, now_s: float) -> LivePose | None:
         """The newest pose at clock time ``now_s`` (never blocks); None before any."""
+        ...
+
+    def forecast(self, now_s: float) -> tuple[float, float] | None:
+        """(clock time at which the next pose is expected, the stream's period), s; the time may
+        be just past, for a pose running late. None when no pose is expected."""
+        ...
+
+    def wait_for_pose(self, after_s: float, until_s: float) -> LivePose | None:
+        """The newest pose as soon as it arrived after clock time ``after_s``, or whatever is
+        newest at ``until_s`` (blocks until then at most)."""
         ...
 
     def calibration(self) -> HumanCalibration | None:
@@ -96,8 +114,9 @@ class LiveSource:
     ) -> None:
         self.calibration_s = float(calibration_s)
         self._on_pose = on_pose
-        self._lock = threading.Lock()
+        self._lock = threading.Condition()  # notified at every new pose
         self._newest: LivePose | None = None
+        self._arrivals: deque[float] = deque(maxlen=ARRIVALS_KEPT)
         self._pending: StreamSample | None = None
         self._window: list[HumanFrame] = []
         self._window_start_s: float | None = None
@@ -138,6 +157,8 @@ class LiveSource:
             if self._newest is not None and self._newest.frame is sample.frame:
                 return
             self._newest = pose
+            self._arrivals.append(pose.arrival_s)
+            self._lock.notify_all()
             if not self._window_done:
                 if self._window_start_s is None:
                     self._window_start_s = pose.arrival_s
@@ -151,6 +172,36 @@ class LiveSource:
     # -- the loop's side -----------------------------------------------------------------------
     def poll(self, now_s: float) -> LivePose | None:
         with self._lock:
+            return self._newest
+
+    def period_s(self) -> float | None:
+        """Median interval between the last ``ARRIVALS_KEPT`` poses, s; None before three."""
+        with self._lock:
+            arrivals = list(self._arrivals)
+        if len(arrivals) < 3:
+            return None
+        return float(np.median(np.diff(arrivals)))
+
+    def forecast(self, now_s: float) -> tuple[float, float] | None:
+        """(``last + k P``, ``P``) with ``P`` the :meth:`period_s` and ``k >= 1`` the nearest
+        step to ``now_s`` (a pose up to half a period late is still expected); None before three
+        poses or once ``now_s`` is two periods past the last one."""
+        period = self.period_s()
+        with self._lock:
+            last = self._arrivals[-1] if self._arrivals else None
+        if period is None or last is None or period <= 0.0:
+            return None
+        since = now_s - last
+        if since > 2.0 * period:
+            return None
+        return last + max(1, math.ceil(since / period - 0.5)) * period, period
+
+    def wait_for_pose(self, after_s: float, until_s: float) -> LivePose | None:
+        with self._lock:
+            while self._newest is None or self._newest.arrival_s <= after_s:
+                left = until_s - time.monotonic()
+                if left <= 0.0 or not self._lock.wait(left):
+                    break
             return self._newest
 
     def calibration(self) -> HumanCalibration | None:
@@ -236,6 +287,13 @@ class TakeReplay:
         if self._on_pose is not None:
             self._on_pose(pose)
         return pose
+
+    def forecast(self, now_s: float) -> None:
+        return None
+
+    def wait_for_pose(self, after_s: float, until_s: float) -> LivePose:
+        """Never waits (poses are made when polled): the pose at ``until_s``."""
+        return self.poll(until_s)
 
     def calibration(self) -> HumanCalibration:
         return self._calibration

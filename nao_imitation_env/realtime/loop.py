@@ -3,8 +3,10 @@
 Every tick of a :class:`~nao_imitation_env.realtime.scheduler.FixedRateScheduler` (period ``T``
 of the transport), top to bottom::
 
+    if the next pose of the stream is expected within the tick's window (:mod:`.pose_window`):
+        idle until just before it is expected (or it arrives)
     state = transport.read_state()             # encoders, IMU, FSRs
-    pose  = source.poll(now)                   # newest pose, never blocks; age = now - arrival
+    pose  = source.wait_for_pose(target, window end)  # or source.poll(now): never blocks
     if the stream is fresh (age < stale_s) and calibrated:
         (re)engage once: controller.reset(state, last command, calibration)
         command = controller.step(pose.frame, state)
@@ -12,6 +14,11 @@ of the transport), top to bottom::
         command = stand_return.step(now)
     transport.send(command)                    # latency = now - pose.arrival_s
     transport.wait_next_tick()                 # simulation: physics; robot: returns at once
+
+The tick so takes the pose that arrives after it started, within a window that ends early
+enough for the command and the rest of the tick's work to fit in the period; only the
+controller lies between that pose and the command. A stale or silent stream, a take, a stop or
+a pose the tick will not use (no calibration yet) never make it wait.
 
 The stream watchdog: a pose older than ``stale_s`` (0.2 s) holds the last command, until the
 stream has been silent ``stand_after_s`` (2 s); then the joints move to ``stand`` at the safety
@@ -42,6 +49,7 @@ from nao_imitation_env.control.geometry import tilt_rad
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.realtime.live_source import LivePose, RealtimeSource
 from nao_imitation_env.realtime.metrics import MeasuredHands, SessionStats
+from nao_imitation_env.realtime.pose_window import PoseWindow
 from nao_imitation_env.realtime.residual import LivePolicy
 from nao_imitation_env.realtime.scheduler import FixedRateScheduler
 from nao_imitation_env.realtime.standby import StandReturn
@@ -86,6 +94,9 @@ class LoopConfig:
         fall_tilt_rad: measured torso tilt that counts as a fall (DESIGN.md: 50 deg).
         status_period_s: seconds between status lines.
         dry_run: the transport sends nothing; status lines say so.
+        wait_for_pose: a tick waits, bounded, for the stream's next pose (module docstring);
+            False: it takes the newest pose at once.
+        tick_margin_s: a waiting tick's work ends this long before the next tick is due.
     """
 
     stale_s: float = 0.2
@@ -96,6 +107,8 @@ class LoopConfig:
     fall_tilt_rad: float = math.radians(50.0)
     status_period_s: float = 1.0
     dry_run: bool = False
+    wait_for_pose: bool = True
+    tick_margin_s: float = 0.002
 
 
 def transport_fault(exc: BaseException) -> str | None:
@@ -112,7 +125,9 @@ def transport_fault(exc: BaseException) -> str | None:
 
 @dataclass
 class TickRecord:
-    """What one tick did (for the recorder and the status line). Times are clock seconds."""
+    """What one tick did (for the recorder and the status line). Times are clock seconds;
+    ``wait_until_s`` is the end of the window the tick waited for its pose in (None: it did not
+    wait), ``tick_s`` its busy time (without the waits)."""
 
     index: int
     time_s: float
@@ -127,6 +142,7 @@ class TickRecord:
     residual_com_m: np.ndarray | None
     stages_s: dict[str, float]
     tick_s: float
+    wait_until_s: float | None = None
 
 
 class RealtimeLoop:
@@ -179,6 +195,7 @@ class RealtimeLoop:
         self.hands = MeasuredHands(nao)
         self.stats = SessionStats(self.period_s)
         self.scheduler = FixedRateScheduler(self.period_s, clock)
+        self.pose_window = PoseWindow(self.period_s, self.config.tick_margin_s)
         self.mode = Mode.STANDBY
         self.last: TickRecord | None = None
         self._stop_reason: str | None = None
@@ -248,15 +265,29 @@ class RealtimeLoop:
     def _tick(self, due_s: float) -> str | None:
         cfg, clock = self.config, self.clock
         t0 = clock()
-        state = self.transport.read_state()
+        plan = self._pose_plan(due_s, t0)
+        if plan is not None:  # idle until the read is due (the target arriving early ends it)
+            self.source.wait_for_pose(plan[1], plan[0])
         t1 = clock()
+        state = self.transport.read_state()
+        t2 = clock()
         for warning in getattr(self.transport, "warnings", None) or ():
             self._new_warnings.append(warning)
             if warning not in self.warnings:
                 self.warnings.append(warning)
-        pose = self.source.poll(t1)
-        t2 = clock()
-        now = t2
+        if tilt_rad(state.torso_quat_wxyz) > cfg.fall_tilt_rad:
+            self.fall_time_s = t2 - self.start_s
+            return "robot_fell"
+        if self._abort:
+            return self._stop_reason
+        self._measure_hands(state)
+        t3 = clock()
+        if plan is None:
+            pose = self.source.poll(t3)
+        else:
+            pose = self.source.wait_for_pose(plan[1], plan[2])
+        t4 = clock()
+        now = t4
         age = math.inf if pose is None else now - pose.arrival_s
         fresh = age < cfg.stale_s
         if pose is not None:
@@ -265,36 +296,33 @@ class RealtimeLoop:
             self._last_fresh_s = now
         elif self._seen_pose:
             self.stream_stale_ticks += 1
-        if tilt_rad(state.torso_quat_wxyz) > cfg.fall_tilt_rad:
-            self.fall_time_s = now - self.start_s
-            return "robot_fell"
-        if self._abort:
-            return self._stop_reason
 
-        self._measure_hands(state)
         command, used, residual = self._command(state, pose, fresh, now)
-        t3 = clock()
-        self.transport.send(command)
-        t4 = clock()
-        self.transport.wait_next_tick()
         t5 = clock()
+        self.transport.send(command)
+        t6 = clock()
+        self.transport.wait_next_tick()
+        t7 = clock()
         self._last_cmd = command.q_cmd_rad
         self.stats.command(command.q_cmd_rad)
         # Latency of a pose counts once, on the tick that first used it (reuse is staleness).
         latency = processing = None
         if used is not None and used is not self._latency_pose:
-            latency = t3 - used.arrival_s
-            processing = t3 - max(t0, used.arrival_s)
+            latency = t5 - used.arrival_s
+            processing = t5 - max(t0, used.arrival_s)
             self._latency_pose = used
         info = self.controller.last if self.mode == Mode.IMITATING else None
         self._keep_hand_targets(info)
         stages = {
-            "state": t1 - t0,
-            "source": t2 - t1,
-            "control": t3 - t2,
-            "send": t4 - t3,
-            "transport_tick": t5 - t4,
+            "read_wait": t1 - t0,
+            "state": t2 - t1,
+            "prepare": t3 - t2,
+            "pose_wait": t4 - t3,
+            "control": t5 - t4,
+            "send": t6 - t5,
+            "transport_tick": t7 - t6,
         }
+        waited = t1 - t0 + (0.0 if plan is None else t4 - t3)
         record = TickRecord(
             index=self.scheduler.ticks - 1,
             time_s=t0 - self.start_s,
@@ -308,18 +336,33 @@ class RealtimeLoop:
             support_phase=-1 if info is None else int(info.support_phase),
             residual_com_m=residual,
             stages_s=stages,
-            tick_s=t5 - t0,
+            tick_s=t7 - t0 - waited,
+            wait_until_s=None if plan is None else plan[2],
         )
+        self.last = record
         if self.recorder is not None:
             self.recorder.add_tick(record)
-            self.recorder.work(due_s + 0.5 * self.period_s)
-        record.tick_s = clock() - t0
-        self.stats.tick(record.tick_s, stages, latency, processing)
-        self.last = record
         if self.on_tick is not None:
             self.on_tick(self)
         self._report(record)
-        return self._check_stop(now)
+        reason = self._check_stop(now)
+        t8 = clock()
+        self.pose_window.note(t3 - t1, t8 - t4)
+        if self.recorder is not None:  # in the period's spare time
+            self.recorder.work(due_s + self.period_s - cfg.tick_margin_s)
+        end = clock()
+        record.tick_s = end - t0 - waited
+        self.stats.tick(record.tick_s, stages, latency, processing, end - due_s)
+        return reason
+
+    def _pose_plan(self, due_s: float, now_s: float) -> tuple[float, float, float] | None:
+        """(read at, target after, wait until) when this tick waits for a pose of the stream
+        (:meth:`.PoseWindow.plan`), else None: only a pose the tick will imitate is waited for."""
+        if not self.config.wait_for_pose or self.stopping:
+            return None
+        if self.mode != Mode.IMITATING and self.source.calibration() is None:
+            return None
+        return self.pose_window.plan(due_s, now_s, self.source.forecast(now_s))
 
     def _command(self, state, pose: LivePose | None, fresh: bool, now: float):
         """The tick's command, the pose it imitates and the policy's residual (None, None in
@@ -428,6 +471,8 @@ class RealtimeLoop:
             "latency_ms_max": s["latency_ms_max"],
             "processing_ms_median": s["processing_ms_median"],
             "processing_ms_p99": s["processing_ms_p99"],
+            "tick_end_ms_p99": s["tick_end_ms_p99"],
+            "tick_end_ms_max": s["tick_end_ms_max"],
             "stage_ms_median": s["stages"],
             "skipped_periods": self.scheduler.skipped_periods,
             "commands": s["commands"],

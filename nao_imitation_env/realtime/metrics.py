@@ -1,11 +1,12 @@
 """What a real-time session measured, from the robot's own sensors only.
 
-* ``tick_ms_*``: compute per tick (state read to the end of the tick's work); ``latency_ms_*``:
-  the clock time at which the command was handed to the transport minus the arrival time of
-  the datagram whose pose the controller used (on the tick that first used that pose).
-  ``processing_ms_*``: the part of it after the tick started or the pose arrived, whichever
-  was later (the rest is the pose waiting for the next tick: the stream and the ticks are not
-  synchronised).
+* ``tick_ms_*``: compute per tick (its start to the end of its work, less the time it waited for
+  the read to be due and for the pose); ``tick_end_ms_*``: when the tick's work ended after its
+  due time (under a period: the tick fits in it). ``latency_ms_*``: the clock time at which
+  the command was handed to the transport minus the arrival time of the datagram whose pose the
+  controller used (on the tick that first used that pose). ``processing_ms_*``: the part of it
+  after the tick started or the pose arrived, whichever was later (the rest is the pose waiting
+  for a tick: the stream and the ticks are not synchronised).
 * ``hand_error_mm``: mean over imitating ticks (after the engagement ramp) and hands of
   ``||p_hand - p_target||`` in the controller's world. ``p_hand`` is forward kinematics of the
   *measured* joint angles, placed so that the stance sole (the left one in double support) is
@@ -62,6 +63,7 @@ class SessionStats:
     def __init__(self, control_period_s: float) -> None:
         self.control_period_s = control_period_s
         self.tick_s: list[float] = []
+        self.tick_end_s: list[float] = []
         self.latency_s: list[float] = []
         self.processing_s: list[float] = []
         self.stage_s: dict[str, list[float]] = {}
@@ -84,8 +86,11 @@ class SessionStats:
         stages_s: dict[str, float],
         latency_s: float | None,
         processing_s: float | None = None,
+        end_s: float | None = None,
     ) -> None:
         self.tick_s.append(tick_s)
+        if end_s is not None:
+            self.tick_end_s.append(end_s)
         if processing_s is not None:
             self.processing_s.append(processing_s)
         for name, value in stages_s.items():
@@ -103,6 +108,7 @@ class SessionStats:
         tick = _stats_ms(self.tick_s)
         latency = _stats_ms(self.latency_s)
         processing = _stats_ms(self.processing_s)
+        end = _stats_ms(self.tick_end_s)
         stages = {f"{name}_ms_median": _stats_ms(v)[0] for name, v in self.stage_s.items()}
         return {
             "tick_ms_median": tick[0],
@@ -113,6 +119,9 @@ class SessionStats:
             "latency_ms_max": latency[2],
             "processing_ms_median": processing[0],
             "processing_ms_p99": processing[1],
+            "tick_end_ms_median": end[0],
+            "tick_end_ms_p99": end[1],
+            "tick_end_ms_max": end[2],
             "hand_error_mm": (None if self._hand_n == 0 else 1e3 * self._hand_sum_m / self._hand_n),
             "limit_violations": self.limit_violations,
             "commands": self.commands,
