@@ -2,6 +2,7 @@
 rejected datagrams, allowed senders; and a take played against the clock."""
 
 import socket
+import threading
 import time
 
 import numpy as np
@@ -154,3 +155,42 @@ def test_a_window_that_shows_no_standing_person_is_reported_and_the_next_one_is_
     finally:
         sender.close()
         source.close()
+
+
+def test_the_stream_forecasts_its_next_pose_and_a_wait_ends_at_a_pose_or_at_its_bound(take):
+    frames = held_then_played(take, 1.0)
+    source = LiveSource("127.0.0.1", 0)
+    sender = MvnReplayer("127.0.0.1", source.address[1])
+    rate_hz = 100.0
+    try:
+        assert source.forecast(time.monotonic()) is None  # nothing known yet
+        start = time.monotonic()
+        for k in range(12):  # paced from the start, as the replayer paces a take
+            time.sleep(max(0.0, start + k / rate_hz - time.monotonic()))
+            sender.send_frame(frames[k], k)
+        assert wait_for(lambda: source.poll(0.0).frame.sample == 11)
+        last = source.poll(0.0)
+        expected_s, period_s = source.forecast(last.arrival_s + 0.002)
+        assert period_s == pytest.approx(1 / rate_hz, rel=0.5)
+        assert expected_s == pytest.approx(last.arrival_s + period_s)
+
+        # A pose that arrives while the loop waits ends the wait: it is the newer one.
+        threading.Timer(0.05, sender.send_frame, (frames[12], 12)).start()
+        asked = time.monotonic()
+        pose = source.wait_for_pose(asked, asked + 5.0)
+        assert pose.frame.sample == 12 and pose.arrival_s > asked
+        # A silent stream: the wait ends at its bound with the pose there was; two periods
+        # after the last pose the stream forecasts nothing (a loop would not wait).
+        asked = time.monotonic()
+        assert source.wait_for_pose(asked, asked + 0.1) is pose
+        assert time.monotonic() >= asked + 0.1
+        assert source.forecast(pose.arrival_s + 2.1 * period_s) is None
+    finally:
+        sender.close()
+        source.close()
+
+
+def test_a_take_replay_is_never_waited_for(take):
+    replay = TakeReplay(take, hold_s=0.0)
+    assert replay.forecast(0.0) is None
+    assert replay.wait_for_pose(0.0, 5.0).arrival_s == 5.0  # the pose at the bound, at once

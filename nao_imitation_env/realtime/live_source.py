@@ -30,8 +30,6 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Protocol
 
-import numpy as np
-
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.listener import ListenerStats, MvnListener, StreamSample
 from nao_imitation_env.human.source import MAX_SPEED, MIN_SPEED
@@ -180,7 +178,8 @@ class LiveSource:
             arrivals = list(self._arrivals)
         if len(arrivals) < 3:
             return None
-        return float(np.median(np.diff(arrivals)))
+        steps = sorted(b - a for a, b in zip(arrivals[:-1], arrivals[1:], strict=True))
+        return 0.5 * (steps[(len(steps) - 1) // 2] + steps[len(steps) // 2])
 
     def forecast(self, now_s: float) -> tuple[float, float] | None:
         """(``last + k P``, ``P``) with ``P`` the :meth:`period_s` and ``k >= 1`` the nearest

@@ -3,10 +3,11 @@
 Every tick of a :class:`~nao_imitation_env.realtime.scheduler.FixedRateScheduler` (period ``T``
 of the transport), top to bottom::
 
-    if the next pose of the stream is expected within the tick's window (:mod:`.pose_window`):
-        idle until just before it is expected (or it arrives)
+    if a pose of the stream is expected within the tick's window (:mod:`.pose_window`):
+        idle until just before it is expected
     state = transport.read_state()             # encoders, IMU, FSRs
-    pose  = source.wait_for_pose(target, window end)  # or source.poll(now): never blocks
+    pose  = the first pose that arrives after the read, waited for until the window's end
+            if one is expected by then; else source.poll(now), the newest (never blocks)
     if the stream is fresh (age < stale_s) and calibrated:
         (re)engage once: controller.reset(state, last command, calibration)
         command = controller.step(pose.frame, state)
@@ -15,7 +16,7 @@ of the transport), top to bottom::
     transport.send(command)                    # latency = now - pose.arrival_s
     transport.wait_next_tick()                 # simulation: physics; robot: returns at once
 
-The tick so takes the pose that arrives after it started, within a window that ends early
+The tick so takes a pose that arrives after its sensor read, within a window that ends early
 enough for the command and the rest of the tick's work to fit in the period; only the
 controller lies between that pose and the command. A stale or silent stream, a take, a stop or
 a pose the tick will not use (no calibration yet) never make it wait.
@@ -266,8 +267,8 @@ class RealtimeLoop:
         cfg, clock = self.config, self.clock
         t0 = clock()
         plan = self._pose_plan(due_s, t0)
-        if plan is not None:  # idle until the read is due (the target arriving early ends it)
-            self.source.wait_for_pose(plan[1], plan[0])
+        if plan is not None and plan[0] > t0:  # idle until the read is due
+            time.sleep(plan[0] - t0)
         t1 = clock()
         state = self.transport.read_state()
         t2 = clock()
@@ -282,10 +283,13 @@ class RealtimeLoop:
             return self._stop_reason
         self._measure_hands(state)
         t3 = clock()
-        if plan is None:
-            pose = self.source.poll(t3)
-        else:
-            pose = self.source.wait_for_pose(plan[1], plan[2])
+        pose = self.source.poll(t3)
+        if plan is not None and (pose is None or pose.arrival_s <= t2):
+            forecast = self.source.forecast(t3)
+            if forecast is not None and forecast[0] <= plan[1]:
+                pose = self.source.wait_for_pose(t2, plan[1])
+            else:
+                plan = None  # nothing more will come in time: this tick did not wait
         t4 = clock()
         now = t4
         age = math.inf if pose is None else now - pose.arrival_s
@@ -337,7 +341,7 @@ class RealtimeLoop:
             residual_com_m=residual,
             stages_s=stages,
             tick_s=t7 - t0 - waited,
-            wait_until_s=None if plan is None else plan[2],
+            wait_until_s=None if plan is None else plan[1],
         )
         self.last = record
         if self.recorder is not None:
@@ -355,8 +359,8 @@ class RealtimeLoop:
         self.stats.tick(record.tick_s, stages, latency, processing, end - due_s)
         return reason
 
-    def _pose_plan(self, due_s: float, now_s: float) -> tuple[float, float, float] | None:
-        """(read at, target after, wait until) when this tick waits for a pose of the stream
+    def _pose_plan(self, due_s: float, now_s: float) -> tuple[float, float] | None:
+        """(read at, wait until) when this tick waits for a pose of the stream
         (:meth:`.PoseWindow.plan`), else None: only a pose the tick will imitate is waited for."""
         if not self.config.wait_for_pose or self.stopping:
             return None

@@ -3,13 +3,13 @@
 A tick due at ``t_k`` (period ``T``) needs, once it has its pose, the time ``c`` to compute and
 hand over the command and finish its work, and it ends a margin ``m`` before ``t_k + T``; before
 the pose it reads the robot state, which takes ``r``. It started at ``t``; the stream expects
-its poses at ``a + j P`` (``j >= 0``). The tick waits for the *target* pose, the first expected
-at or after ``t + r`` (or, if that one comes too late, the one before, which then arrives during
-the read), until ``u = t_k + T - c - m`` at most, and only if the target is expected by ``u``;
-otherwise it takes the newest pose at once. It reads the state at ``target - r``, so the read
-lies before the pose rather than between the pose and the command, and the state the controller
-uses is about ``r`` older than the pose (not a whole window). A pose that arrives after
-``target - P / 2`` is the target (one a little early still is).
+its poses at ``a + j P`` (``j >= 0``). The tick takes the first pose that arrives after its
+read, waiting for it until ``u = t_k + T - c - m`` at most, and only when one is expected by
+``u``; otherwise it takes the newest pose at once. The read is timed for the *target*, the first
+pose expected at or after ``t + r``: it starts at ``target - r``, so the state the controller
+uses is about ``r`` older than the pose (not a whole window). If the target is expected after
+``u``, the read starts at once and the tick takes the pose expected before it (it arrives during
+the read: nothing later would fit).
 
 ``c`` and ``r`` are the ``QUANTILE`` of the last ``HISTORY`` ticks (``c`` half a period before
 any; ``r`` with ``m / 4`` more), so the window shrinks on its own when the machine is loaded or a
@@ -21,12 +21,10 @@ from __future__ import annotations
 import math
 from collections import deque
 
-import numpy as np
-
 #: Ticks of history behind the time budgets.
 HISTORY = 50
 #: Quantile of the history a budget covers.
-QUANTILE = 0.95
+QUANTILE = 0.9
 
 
 class PoseWindow:
@@ -44,19 +42,18 @@ class PoseWindow:
         self.margin_s = float(margin_s)
         self._after: deque[float] = deque(maxlen=HISTORY)
         self._before: deque[float] = deque(maxlen=HISTORY)
+        self._budgets_s = (0.25 * self.margin_s, 0.5 * self.period_s)
 
     def budgets_s(self) -> tuple[float, float]:
         """(``r``, ``c``): the time kept for the read before the pose and for the work after."""
-        after = float(np.quantile(self._after, QUANTILE)) if self._after else 0.5 * self.period_s
-        before = float(np.quantile(self._before, QUANTILE)) if self._before else 0.0
-        return before + 0.25 * self.margin_s, after
+        return self._budgets_s
 
     def plan(
         self, due_s: float, now_s: float, forecast: tuple[float, float] | None
-    ) -> tuple[float, float, float] | None:
-        """(read at, target after, wait until) in clock seconds for the tick due at ``due_s``,
-        started at ``now_s``, with the stream's ``forecast`` (next pose expected at, its
-        period); None: do not wait."""
+    ) -> tuple[float, float] | None:
+        """(read at, wait until) in clock seconds for the tick due at ``due_s``, started at
+        ``now_s``, with the stream's ``forecast`` (next pose expected at, its period); None: do
+        not wait."""
         if forecast is None:
             return None
         next_s, stream_period_s = forecast
@@ -68,10 +65,17 @@ class PoseWindow:
             target_s -= stream_period_s
         if target_s > until_s or until_s <= now_s:
             return None
-        return max(now_s, target_s - read_s), target_s - 0.5 * stream_period_s, until_s
+        return max(now_s, target_s - read_s), until_s
 
     def note(self, before_pose_s: float, after_pose_s: float) -> None:
         """One tick's busy times: the read and what follows it before the pose, and from the
         pose to the end of the tick's work."""
         self._before.append(before_pose_s)
         self._after.append(after_pose_s)
+        self._budgets_s = (_quantile(self._before) + 0.25 * self.margin_s, _quantile(self._after))
+
+
+def _quantile(values: deque[float]) -> float:
+    """The ``QUANTILE`` of ``values`` (the nearest lower rank; a few tens of values)."""
+    ranked = sorted(values)
+    return ranked[int(QUANTILE * (len(ranked) - 1))]
