@@ -15,6 +15,7 @@ of the transport), top to bottom::
         command = stand_return.step(now)
     transport.send(command)                    # latency = now - pose.arrival_s
     transport.wait_next_tick()                 # simulation: physics; robot: returns at once
+    spare time: Python's garbage collection (:mod:`.spare_gc`), the recorder's formatting
 
 The tick so takes a pose that arrives after its sensor read, within a window that ends early
 enough for the command and the rest of the tick's work to fit in the period; only the
@@ -53,6 +54,7 @@ from nao_imitation_env.realtime.metrics import MeasuredHands, SessionStats
 from nao_imitation_env.realtime.pose_window import PoseWindow
 from nao_imitation_env.realtime.residual import LivePolicy
 from nao_imitation_env.realtime.scheduler import FixedRateScheduler
+from nao_imitation_env.realtime.spare_gc import SpareTimeCollector
 from nao_imitation_env.realtime.standby import StandReturn
 from nao_imitation_env.transport.base import Transport
 from nao_imitation_env.transport.naoqi import (
@@ -197,6 +199,7 @@ class RealtimeLoop:
         self.stats = SessionStats(self.period_s)
         self.scheduler = FixedRateScheduler(self.period_s, clock)
         self.pose_window = PoseWindow(self.period_s, self.config.tick_margin_s)
+        self.garbage = SpareTimeCollector()
         self.mode = Mode.STANDBY
         self.last: TickRecord | None = None
         self._stop_reason: str | None = None
@@ -238,12 +241,13 @@ class RealtimeLoop:
             state = self.transport.read_state()
             self._last_cmd = np.array(state.q_rad, dtype=float)
             self.stand.start(self._last_cmd, self.start_s, hold_s=0.0)
-            due = self.scheduler.start()
-            while True:
-                reason = self._tick(due)
-                if reason is not None:
-                    break
-                due = self.scheduler.wait()
+            with self.garbage:
+                due = self.scheduler.start()
+                while True:
+                    reason = self._tick(due)
+                    if reason is not None:
+                        break
+                    due = self.scheduler.wait()
         except NaoImitationError as exc:
             reason = transport_fault(exc)
             if reason is None:
@@ -352,7 +356,8 @@ class RealtimeLoop:
         reason = self._check_stop(now)
         t8 = clock()
         self.pose_window.note(t3 - t1, t8 - t4)
-        if self.recorder is not None:  # in the period's spare time
+        self.garbage.collect()  # in the period's spare time, as the recorder's work
+        if self.recorder is not None:
             self.recorder.work(due_s + self.period_s - cfg.tick_margin_s)
         end = clock()
         record.tick_s = end - t0 - waited
