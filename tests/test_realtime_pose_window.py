@@ -57,3 +57,12 @@ def test_the_window_shrinks_as_the_work_after_the_pose_grows():
 def test_a_margin_of_a_period_or_more_is_refused():
     with pytest.raises(ValueError, match="margin_s"):
         PoseWindow(T, T)
+
+
+def test_ticks_without_a_controller_step_leave_the_work_budget_as_it_was():
+    window = PoseWindow(T, M)
+    for _ in range(HISTORY):
+        window.note(0.001, None)  # standby ticks: a quick stand return, no controller
+    assert window.budgets_s() == pytest.approx((0.001 + M / 4, T / 2))
+    window.note(0.001, 0.006)
+    assert window.budgets_s()[1] == pytest.approx(0.006)

@@ -272,7 +272,7 @@ class RealtimeLoop:
         t0 = clock()
         plan = self._pose_plan(due_s, t0)
         if plan is not None and plan[0] > t0:  # idle until the read is due
-            time.sleep(plan[0] - t0)
+            time.sleep(max(0.0, plan[0] - clock()))
         t1 = clock()
         state = self.transport.read_state()
         t2 = clock()
@@ -355,7 +355,7 @@ class RealtimeLoop:
         self._report(record)
         reason = self._check_stop(now)
         t8 = clock()
-        self.pose_window.note(t3 - t1, t8 - t4)
+        self.pose_window.note(t3 - t1, t8 - t4 if self.mode == Mode.IMITATING else None)
         self.garbage.collect()  # in the period's spare time, as the recorder's work
         if self.recorder is not None:
             self.recorder.work(due_s + self.period_s - cfg.tick_margin_s)

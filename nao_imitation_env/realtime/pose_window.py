@@ -67,12 +67,14 @@ class PoseWindow:
             return None
         return max(now_s, target_s - read_s), until_s
 
-    def note(self, before_pose_s: float, after_pose_s: float) -> None:
+    def note(self, before_pose_s: float, after_pose_s: float | None) -> None:
         """One tick's busy times: the read and what follows it before the pose, and from the
-        pose to the end of the tick's work."""
+        pose to the end of the tick's work (None: not representative, e.g. no controller ran)."""
         self._before.append(before_pose_s)
-        self._after.append(after_pose_s)
-        self._budgets_s = (_quantile(self._before) + 0.25 * self.margin_s, _quantile(self._after))
+        if after_pose_s is not None:
+            self._after.append(after_pose_s)
+        after = _quantile(self._after) if self._after else self._budgets_s[1]
+        self._budgets_s = (_quantile(self._before) + 0.25 * self.margin_s, after)
 
 
 def _quantile(values: deque[float]) -> float:
