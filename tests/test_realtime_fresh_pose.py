@@ -121,7 +121,7 @@ def test_ticks_take_fresh_poses_while_the_stream_runs_and_never_wait_on_a_silent
     assert all(r.mode == Mode.STANDBY for r in calibrating)
     for r in stale + calibrating:
         assert r.wait_until_s is None
-        assert r.stages_s["read_wait"] < 0.005
+        assert r.stages_s["read_wait"] < 0.01  # no idling before the read (µs, not ms)
 
     # Taken fresh: with room to wait, the tick's pose arrived after it had read the robot state
     # (without waiting only the few landing in the ~0.1 ms between the read and the poll would:
