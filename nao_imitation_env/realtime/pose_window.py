@@ -11,9 +11,9 @@ uses is about ``r`` older than the pose (not a whole window). If the target is e
 ``u``, the read starts at once and the tick takes the pose expected before it (it arrives during
 the read: nothing later would fit).
 
-``c`` and ``r`` are the ``QUANTILE`` of the last ``HISTORY`` ticks (``c`` half a period before
-any; ``r`` with ``m / 4`` more), so the window shrinks on its own when the machine is loaded or a
-tick does more (a viewer, a video).
+``c`` and ``r`` are the ``QUANTILE`` of the last ``HISTORY`` ticks (``c`` of those that ran the
+controller, half a period before any; ``r`` with ``m / 4`` more), so the window shrinks on its
+own when the machine is loaded or a tick does more (a viewer, a video).
 """
 
 from __future__ import annotations
