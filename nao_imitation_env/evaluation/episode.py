@@ -3,7 +3,8 @@
 Per control tick (period T, 20 ms at 50 Hz), top to bottom::
 
     frame   = source.latest(t)                       # TakeSource: the take at speed s
-    command = controller.step(frame, state, residual_com_m)   # ends in its SafetyLayer
+    command = controller.step(frame, state, residual_com_m,   # ends in its SafetyLayer
+                              lift_ahead)            # the take's next lift (LiftPreview)
     sim.send(command); sim.wait_next_tick()          # physics: T / dt steps
     state   = sim.read_state()                       # encoders, IMU, FSRs (no ground truth)
     metrics.add(sim.ground_truth(), what the controller aimed at, the command sent)
@@ -37,6 +38,7 @@ import numpy as np
 
 from nao_imitation_env.balance.phase import SupportPhase
 from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
+from nao_imitation_env.control.weight_shift import LiftPreview
 from nao_imitation_env.evaluation.metrics import EpisodeMetrics
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.mvnx import read_mvnx, take_name
@@ -188,6 +190,9 @@ class ClosedLoop:
         self.truth: GroundTruth | None = None
         self.to_world: _ToWorld | None = None
         self._held_ticks = 0
+        #: The take's upcoming lifts (a recording knows its future; computed at the first reset
+        #: unless set before it), which the controller shifts its weight for.
+        self.lifts: LiftPreview | None = None
 
     # -- the loop ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -210,6 +215,8 @@ class ClosedLoop:
         self.to_world = _ToWorld(controller_frame_in_world(self.truth))
         self._preroll()
         self.source = TakeSource(self.take, self.speed, start_s=sim.time_s)
+        if self.lifts is None:
+            self.lifts = LiftPreview.of_take(self.take, self.controller.config.retarget)
         self.metrics = EpisodeMetrics(
             sim.control_period_s,
             start_time_s=sim.time_s,
@@ -240,7 +247,14 @@ class ClosedLoop:
             self.frame = holding_end_pose(self.take, self._held_ticks, period_take_s)
         else:
             self.frame = source.latest(sim.time_s)
-        command = self.controller.step(self.frame, self.state, residual_com_m=residual_com_m)
+        command = self.controller.step(
+            self.frame,
+            self.state,
+            residual_com_m=residual_com_m,
+            lift_ahead=None
+            if self.settling
+            else self.lifts.upcoming(source.take_time(sim.time_s), self.speed),
+        )
         sim.send(command)
         sim.wait_next_tick()
         self.state = sim.read_state()

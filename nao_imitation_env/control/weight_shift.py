@@ -1,0 +1,115 @@
+"""The weight shift before a lift, started early from a recording's future.
+
+A person shifts the weight and lifts the foot at once; NAO must have its CoM over the stance
+foot first (the lift waits for it, :class:`~nao_imitation_env.control.contact.Contact` and the
+feasibility guard), so a lift the robot sees only when the human makes it comes late, with the
+human's foot already high. A recording knows its future: :class:`LiftPreview` holds the
+retargeter's support phase of the take at ``sample_s`` steps of take time,
+``phi_i = phase(targets(t_0 + i h))``, once per take, and tells the controller, at take time
+``t`` played at speed ``s``, the first single-support phase after ``t`` that the human enters
+within ``lead_s`` of robot time (``s lead_s`` of take time) and that lasts at least
+``min_single_s`` of robot time (``s min_single_s`` of take time).
+The controller then moves the CoM reference into that stance foot while both feet are still
+down (the same transfer as for a lift the targets already ask for), so the lift can start when
+the human's does. A shorter single support is not prepared: it is over before a shifted weight
+and a swing at the feasibility guard's bounds would pay off, and the robot does better keeping
+both feet down (the lift then waits for the measured capture point, as live).
+
+``lead_s`` and ``min_single_s`` are robot time, not take time: the CoM needs as long to cross
+over at any playback speed. A live stream has no future (no preview): the robot shifts when
+the human lifts, and the guard makes the swing follow later, at bounded speed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from nao_imitation_env.balance.phase import SupportPhase
+from nao_imitation_env.human.source import TakeSource
+from nao_imitation_env.human.take import Take
+from nao_imitation_env.retarget import RetargetConfig, Retargeter
+
+
+class LiftPreview:
+    """The upcoming lifts of a take (see the module docstring).
+
+    Args:
+        phases: (K,) the targets' support phase (SupportPhase values) at take times
+            ``start_s + i sample_s``.
+        sample_s: take time between two phases.
+        start_s: take time of the first phase.
+        lead_s: how far ahead a lift is announced, s of robot time.
+        min_single_s: only a lift into a single support at least this long (robot time) is
+            announced.
+    """
+
+    def __init__(
+        self,
+        phases: np.ndarray,
+        sample_s: float,
+        start_s: float = 0.0,
+        lead_s: float = 0.4,
+        min_single_s: float = 0.8,
+    ) -> None:
+        for name, value in (("lead_s", lead_s), ("min_single_s", min_single_s)):
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if not (math.isfinite(sample_s) and sample_s > 0.0):
+            raise ValueError(f"sample_s must be > 0, got {sample_s!r}")
+        self.phases = np.asarray(phases, dtype=int)
+        self.sample_s = float(sample_s)
+        self.start_s = float(start_s)
+        self.lead_s = float(lead_s)
+        self.min_single_s = float(min_single_s)
+        # The single supports as (first sample, number of samples, phase).
+        runs = []
+        k, n = 0, len(self.phases)
+        while k < n:
+            j = k
+            while j < n and self.phases[j] == self.phases[k]:
+                j += 1
+            if self.phases[k] != int(SupportPhase.DOUBLE):
+                runs.append((k, j - k, int(self.phases[k])))
+            k = j
+        self._runs = runs
+        self._run_starts = np.array([r[0] for r in runs], dtype=int)
+
+    @classmethod
+    def of_take(
+        cls,
+        take: Take,
+        config: RetargetConfig | None = None,
+        sample_s: float = 0.02,
+        lead_s: float = 0.4,
+        min_single_s: float = 0.8,
+    ) -> LiftPreview:
+        """Retarget ``take`` once at ``sample_s`` steps of take time for its phases."""
+        source = TakeSource(take, speed=1.0, start_s=0.0)
+        n = int(math.floor(source.duration_s / sample_s)) + 1
+        retargeter = Retargeter(config=config)
+        phases = np.zeros(n, dtype=int)
+        last = int(SupportPhase.DOUBLE)
+        for k in range(n):
+            targets = retargeter.step(source.latest(k * sample_s))
+            if targets is not None:
+                last = int(targets.support_phase)
+            phases[k] = last
+        return cls(phases, sample_s, take.start_s, lead_s, min_single_s)
+
+    def upcoming(self, take_time_s: float, speed: float) -> SupportPhase | None:
+        """The single-support phase the human enters within ``lead_s`` (robot time) after take
+        time ``take_time_s`` played at ``speed``, if it lasts ``min_single_s``; else None."""
+        i = (take_time_s - self.start_s) / self.sample_s
+        if not (math.isfinite(i) and 0.0 <= i < len(self.phases)):
+            return None
+        first = int(np.searchsorted(self._run_starts, math.floor(i), side="right"))
+        horizon = self.lead_s * speed / self.sample_s
+        shortest = self.min_single_s * speed / self.sample_s - 1e-9
+        for start, length, phase in self._runs[first:]:
+            if start - i > horizon + 1e-6:
+                return None
+            if length >= shortest:
+                return SupportPhase(phase)
+        return None
