@@ -4,6 +4,7 @@ rejected datagrams, allowed senders; and a take played against the clock."""
 import socket
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -194,3 +195,28 @@ def test_a_take_replay_is_never_waited_for(take):
     replay = TakeReplay(take, hold_s=0.0)
     assert replay.forecast(0.0) is None
     assert replay.wait_for_pose(0.0, 5.0).arrival_s == 5.0  # the pose at the bound, at once
+
+
+def test_a_take_replay_announces_the_takes_next_lift_and_a_live_stream_none():
+    from nao_imitation_env.balance.phase import SupportPhase
+    from nao_imitation_env.control.weight_shift import LiftPreview
+
+    knee = read_mvnx(Path(__file__).resolve().parents[1] / "mocap/demo/knee_raise_fast.mvnx")
+    lifts = LiftPreview.of_take(knee)
+    stance = next(SupportPhase(p) for p in lifts.phases if p != SupportPhase.DOUBLE)
+    lift_at_s = lifts.start_s + lifts.sample_s * int(np.argmax(lifts.phases != 0))
+    speed, hold_s, t = 1.0, 1.0, 20.0  # its 1 s single support: long enough to prepare
+    replay = TakeReplay(knee, speed=speed, hold_s=hold_s, lifts=lifts)
+    plain = TakeReplay(knee, speed=speed, hold_s=hold_s)
+    replay.poll(t), plain.poll(t)
+    # 0.2 s of robot time before the human lifts: announced (lead 0.4 s), not without lifts.
+    before_s = t + hold_s + (lift_at_s - knee.start_s) / speed - 0.2
+    assert replay.lift_ahead(before_s) == stance
+    assert plain.lift_ahead(before_s) is None
+    assert replay.lift_ahead(t + 0.5) is None  # holding the first frame, long before
+    assert replay.lift_ahead(t + hold_s + knee.duration_s / speed) is None  # the take is over
+    source = LiveSource("127.0.0.1", 0)
+    try:
+        assert source.lift_ahead(time.monotonic()) is None
+    finally:
+        source.close()

@@ -30,6 +30,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Protocol
 
+from nao_imitation_env.balance.phase import SupportPhase
+from nao_imitation_env.control.weight_shift import LiftPreview
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.listener import ListenerStats, MvnListener, StreamSample
 from nao_imitation_env.human.source import MAX_SPEED, MIN_SPEED
@@ -78,6 +80,11 @@ class RealtimeSource(Protocol):
 
     def finished(self, now_s: float) -> bool:
         """True once the source has nothing more to play (a take's end; never for a stream)."""
+        ...
+
+    def lift_ahead(self, now_s: float) -> SupportPhase | None:
+        """The single support the human enters soon, where the source knows its future (a
+        recording, :class:`~nao_imitation_env.control.weight_shift.LiftPreview`); None live."""
         ...
 
     #: Why the last N-pose window did not calibrate (None: no problem).
@@ -225,6 +232,9 @@ class LiveSource:
     def finished(self, now_s: float) -> bool:
         return False
 
+    def lift_ahead(self, now_s: float) -> None:
+        return None  # a live stream has no future
+
     def stats(self) -> ListenerStats:
         return self.listener.stats()
 
@@ -245,6 +255,8 @@ class TakeReplay:
         hold_s: seconds of the first frame held still before the take plays.
         period_s: how often a held frame is new (the control period).
         on_pose: called with every pose given out (a recorder).
+        lifts: the take's upcoming lifts, for the controller's early weight shift (None: the
+            robot shifts its weight when the human lifts, as live).
     """
 
     calibration_problem = None
@@ -256,6 +268,7 @@ class TakeReplay:
         hold_s: float = 2.0,
         period_s: float = 0.02,
         on_pose: Callable[[LivePose], None] | None = None,
+        lifts: LiftPreview | None = None,
     ):
         if not MIN_SPEED <= speed <= MAX_SPEED:
             raise ValueError(f"playback speed must be in [{MIN_SPEED}, {MAX_SPEED}], got {speed}")
@@ -267,6 +280,7 @@ class TakeReplay:
         self._start_s: float | None = None
         self._calibration = HumanCalibration.from_frames([self._first])
         self._on_pose = on_pose
+        self._lifts = lifts
 
     def poll(self, now_s: float) -> LivePose:
         if self._start_s is None:
@@ -301,6 +315,12 @@ class TakeReplay:
         if self._start_s is None:
             return False
         return (now_s - self._start_s - self.hold_s) * self.speed >= self.take.duration_s - 1e-9
+
+    def lift_ahead(self, now_s: float) -> SupportPhase | None:
+        if self._lifts is None or self._start_s is None or self.finished(now_s):
+            return None
+        take_time_s = self.take.start_s + (now_s - self._start_s - self.hold_s) * self.speed
+        return self._lifts.upcoming(take_time_s, self.speed)
 
     @property
     def datagrams_rejected(self) -> int:

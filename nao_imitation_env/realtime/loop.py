@@ -399,7 +399,10 @@ class RealtimeLoop:
         if self.policy is not None:
             residual = self.policy.residual(state, self.controller.last, pose.frame)
         self._imitated_ticks += 1
-        return self.controller.step(pose.frame, state, residual_com_m=residual), pose, residual
+        command = self.controller.step(
+            pose.frame, state, residual_com_m=residual, lift_ahead=self.source.lift_ahead(now)
+        )
+        return command, pose, residual
 
     def _check_stop(self, now: float) -> str | None:
         cfg = self.config

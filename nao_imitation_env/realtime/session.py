@@ -14,6 +14,7 @@ import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
+from nao_imitation_env.control.weight_shift import LiftPreview
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.human.addresses import resolve_ipv4
 from nao_imitation_env.human.source import MAX_SPEED, MIN_SPEED
@@ -156,7 +157,8 @@ def build_and_run(
             if not MIN_SPEED <= speed <= MAX_SPEED:
                 raise NaoImitationError(f"--speed {speed}: must be in {MIN_SPEED}..{MAX_SPEED}")
             take = read_mvnx(take_path)
-            source = TakeReplay(take, speed, period_s=1.0 / rate_hz, on_pose=on_pose)
+            lifts = LiftPreview.of_take(take, controller_config.retarget)
+            source = TakeReplay(take, speed, period_s=1.0 / rate_hz, on_pose=on_pose, lifts=lifts)
             policy = None if runner is None else LivePolicy(runner, speed, take)
         else:
             what = "--source" if listen.startswith("udp://") else "--listen"
