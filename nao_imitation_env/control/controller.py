@@ -31,7 +31,7 @@ Gymnasium environment and the real robot; it never knows which. Per tick, top to
 Measurements (closing the loop): every tick the measured torso tilt (IMU) and centre of pressure
 (FSRs, in the planned sole frames) are compared with the plan. The CoP error can shift the
 balance filter's reference (``cop_feedback_gain``, bounded; off by default: as an integrator
-without leak it wound up on a steady CoP offset and made fast arm swings fall), and a tilt
+without leak it winds up on a steady CoP offset), and a tilt
 beyond ``tipping_tilt_rad`` switches the controller to *tipping*: the human is ignored and the
 command holds the last safe pose, then returns to ``stand`` within the rate limits, so a tipping
 robot is noticed from the measurements, not from the plan.
@@ -91,17 +91,13 @@ def closed_loop_balance_config() -> BalanceFilterConfig:
     the critically damped law alone (``velocity_feedforward=False``; the rest as
     :class:`~nao_imitation_env.balance.filter.BalanceFilterConfig`).
 
-    With the feedforward the planned CoM moved with the reference's own speed, so a take
-    played faster moved the planned CoM that much faster. The measured robot leans further than
-    its plan (the position servos yield under the upper body's weight: about 3 deg at the hips
-    with the torso pitched 25 deg) and carries on past the planned CoM when it stops: on
-    bending_down at 1.5x the real CoM ran 3.5 cm ahead of the plan, the heels lifted and the
-    robot tipped over its toes. Without it the law ``c_ddot = w_n^2 (r - c) - 2 w_n c_dot``
-    is a second-order low-pass of the reference (unit DC gain, no overshoot): a slow motion is
-    followed as before, a brief fast excursion is followed with a smaller, slower CoM motion
-    (on the 17 real takes the falls at 1.5x to 3x went from 7 to 1; the 1x hand errors moved by
-    at most 1.1 mm, bending_down's fell from 15.0 to 11.3 mm). ``tracking_frequency_rad_s`` 7
-    or 8 measured alike (1 fall, a different one).
+    Without the feedforward the law ``c_ddot = w_n^2 (r - c) - 2 w_n c_dot`` is a second-order
+    low-pass of the reference (unit DC gain, no overshoot): a slow motion is followed as with
+    it, a brief fast excursion with a smaller, slower CoM motion. A feedforward moves the planned
+    CoM at the reference's own speed, faster the faster a take plays, while the measured robot
+    leans further than its plan (its position servos yield under the upper body's weight) and
+    carries on past the planned CoM when the plan stops: its real CoM then runs ahead of the
+    plan over the toes.
     """
     return BalanceFilterConfig(velocity_feedforward=False)
 
@@ -123,28 +119,25 @@ class ControllerConfig:
             off the CoM reference each tick (0 disables).
         cop_feedback_bound_m: bound of that correction per axis.
         knee_min_rad: the plan keeps the knees bent at least this much: a straight knee is a
-            singularity of the foot constraints (on bending_down the legs chattered between
-            their velocity limits with the knee at 0).
+            singularity of the foot constraints (the legs chatter between their velocity
+            limits there).
         leg_velocity_scale: the plan moves the leg joints at most this fraction of their
             velocity limits (the safety layer still allows all of it). The hands level reaches
-            with the whole body when an arm saturates; at the hips' full 6.4 rad/s the torso
-            swing's second-order effect moved the planned feet by over 1 mm a tick
-            (left_arm_up).
+            with the whole body when an arm saturates, and at the hips' full speed the torso
+            swing's second-order effect moves the planned feet.
         swing_tilt_max_rad: the swing sole's target tilts at most this much from level (see
             :meth:`Controller._swing_rotation`).
         knee_reach_rad: the base-height target is capped at what the stance legs reach with
             the knees bent this much (see :meth:`Controller._reachable_base_height_m`; ``stand``
-            has 0.40). 0.3 to 0.45 measured alike on the 17 takes; 0.8 bent the
-            knees at once at the start and took the CoP to the sole edge.
+            has 0.40). A much deeper bend crouches the robot at once at the start.
         servo_stiffness_nm_per_rad: ``(legs, arms and head)`` kp of the position servos; the
             command adds the torque that holds the plan against gravity divided by it
             (:mod:`~nao_imitation_env.control.servo`). The model's values (kp 60 and 21.1).
-            None: no gravity term (a kinematic robot). On 16 takes x 4 speeds x 5 seeds:
-            falls 5 -> 0 of 320, CoM error 3.0 -> 1.3 mm at 1x.
+            None: no gravity term (a kinematic robot).
         servo_lead_s: the arm and head commands lead the plan by this much of its velocity. A
             position servo trails a ramp by ``kd / kp``: 51 ms for the model's arm and head
-            servos (HULKs' identified kp and damping), so on fast arm swings the hand trailed
-            its plan by 40 mm. 0 for a robot without servo lag.
+            servos (HULKs' identified kp and damping), so on fast arm swings the hand trails
+            its plan. 0 for a robot without servo lag.
         tipping_tilt_rad: measured torso tilt beyond the plan's at which the robot counts as
             tipping (imitation stops, the safety layer returns to ``stand``).
         min_foot_force_n: a foot carrying less than this has no centre of pressure.

@@ -13,9 +13,8 @@ stacked 6-D Jacobians of the stance soles and ``f`` their contact wrenches, stat
 ``g = J_c^T f + S^T tau``: the six floating-base rows fix ``f`` (``J_c,base^T f = g_base``; the
 minimum-norm ``f`` in double support), and the joint rows give ``tau = g_joints - J_c,j^T f``.
 NAO's HipYawPitch pair is one motor: it carries the sum of both joints' torques. Without this
-term the stance leg gave way under the body (on the model, kp 60: the swing foot of the kick
-hung 15 to 25 mm below its plan and scuffed the floor, the robot leaned several degrees more
-than planned, and the fast kick fell on some seeds).
+term the stance leg gives way under the body: the swing foot hangs below its plan and scuffs
+the floor, and the robot leans further than planned.
 
 **Lead** ``T_lead`` (arms and head only): the servo lag ``kd / kp``. The legs are not led:
 their lag is shorter and their plan is the balance. ``q_dot_plan`` is taken over the last two

@@ -17,9 +17,8 @@ Levels, highest first (names in quotes are the level names in diagnostics):
 The base orientation sits with the joints, below the hands, not beside the base height as
 DESIGN.md suggests: in double support the legs keep 3 degrees of freedom once the feet and the
 CoM are fixed, one fewer than height plus orientation. At level 2 the unreachable remainder of
-the orientation pulled the arms in (moving them shifts the CoM, which frees the legs), and the
-hands, one level lower, lost their reach: on the real takes the mean hand error fell from
-about 200 mm to 2 to 30 mm with this order (measured with ``nao-imitate retarget``).
+the orientation would pull the arms in (moving them shifts the CoM, which frees the legs), and
+the hands, one level lower, would lose their reach.
 
 Every task exists in every support phase, so the solver's dimensions never change;
 :meth:`ImitationStack.set_support` switches feet between "fixed" (level 0) and "swing"
