@@ -13,9 +13,9 @@ for the next one. Printed: tick time (compute per tick, without its waits) and w
 work ended after its due time; latency (command handed to the transport minus the arrival of
 the datagram whose pose it used) and its parts: before the tick was ready for the pose (the
 pose waiting for a tick and its sensor read), from the pose to the loop taking it, and the
-controller; median, p99 and max, and the deadline misses; beside them the blocking
-``setAngles`` round trip of 24 joints to the same stand-in, measured in the same run
-(``bench_naoqi.measure``).
+controller (and its thread CPU time); median, p99 and max, and the deadline misses; beside
+them the blocking ``setAngles`` round trip of 24 joints to the same stand-in, measured in the
+same run (``bench_naoqi.measure``).
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def main() -> None:
              "--hold", "2.5", *rate, "--to", f"127.0.0.1:{source.address[1]}"],
             env=env, stderr=subprocess.DEVNULL,
         )  # fmt: skip
-        controller = Controller(nao, ControllerConfig(control_rate_hz=args.rate))
+        controller = ThreadTimedController(nao, ControllerConfig(control_rate_hz=args.rate))
         config = LoopConfig(duration_s=args.seconds, wait_for_pose=not args.no_wait)
         counted = []  # the ticks that counted a latency
 
@@ -110,6 +110,7 @@ def main() -> None:
         ("  pose before the tick was ready for it", parts[:, 0]),
         ("  pose ready -> loop has it", parts[:, 1]),
         ("  controller (loop has it -> command)", parts[:, 2]),
+        ("    of it on the CPU (the thread's time)", np.array(controller.cpu_s) * 1e3),
         ("robot state read -> pose taken", parts[:, 3]),
         ("baseline: setAngles 24 joints, blocking", baseline),
     ):
@@ -124,6 +125,21 @@ def main() -> None:
     print(
         f"latency p99 / setAngles median: x{np.percentile(latency, 99) / np.median(baseline):.1f}"
     )
+
+
+class ThreadTimedController(Controller):
+    """A :class:`Controller` that keeps the thread CPU time of every step (s): the rest of a
+    step's wall time the thread was preempted or waiting."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.cpu_s: list[float] = []
+
+    def step(self, *args, **kwargs):
+        t0 = time.thread_time()
+        command = super().step(*args, **kwargs)
+        self.cpu_s.append(time.thread_time() - t0)
+        return command
 
 
 def latency_parts(record, start_s: float) -> tuple[float, float, float, float]:

@@ -242,6 +242,18 @@ class StepInfo:
     step_ms: float
 
 
+@dataclass(frozen=True)
+class _Prepared:
+    """What :meth:`Controller.prepare` found for the next step: the state it was given, the
+    measured torso tilt beyond the plan's (rad), the measured capture point (world, or None)
+    and its compute time (s)."""
+
+    state: RobotState
+    tilt_excess_rad: float
+    dcm: np.ndarray | None
+    seconds: float
+
+
 class Controller:
     """Human frame and robot state in, safe joint command out (see the module docstring).
 
@@ -308,8 +320,10 @@ class Controller:
         )
         self.balance = BalanceFilter(self.config.balance)
         self.retargeter = Retargeter(config=self.config.retarget)
-        self.last: StepInfo | None = None
+        self._last: StepInfo | None = None
+        self._info_args: tuple | None = None  # what the last step's StepInfo is made from
         self._q: np.ndarray | None = None
+        self._prepared: _Prepared | None = None
 
     def reset(
         self,
@@ -373,7 +387,8 @@ class Controller:
         if self.momentum_rate is not None:
             self.momentum_rate.reset()
         self.servo.reset()
-        self.last = None
+        self._last, self._info_args = None, None
+        self._prepared = None
 
     @property
     def q_plan(self) -> np.ndarray:
@@ -383,6 +398,32 @@ class Controller:
         return self._q.copy()
 
     # -- one tick --------------------------------------------------------------------------------
+    def prepare(self, state: RobotState) -> None:
+        """The part of the next :meth:`step` that needs only the measured ``state`` and the plan,
+        not the human frame: the tipping check, the measured capture point, and the HQP's
+        kinematics and hard bounds at the plan (:meth:`~nao_imitation_env.hqp.HierarchicalQP.
+        prepare`). A real-time loop calls it between its sensor read and the pose, so that less
+        lies between the pose and the command; :meth:`step` with the same ``state`` then goes
+        on from here (it prepares itself when not called first), with the same result."""
+        if self._q is None:
+            raise RuntimeError("Controller.reset(state) must be called before prepare()")
+        if self._prepared is not None:
+            raise RuntimeError("Controller.prepare: already prepared; call step() first")
+        t0 = time.perf_counter()
+        self._make_info()
+        tilt_excess = tilt_rad(state.torso_quat_wxyz) - tilt_rad(self._torso_quat_wxyz())
+        if tilt_excess > self.config.tipping_tilt_rad:
+            self._tipping = True
+        dcm = self.capture.update(
+            state,
+            (self.contact.is_stance(0), self.contact.is_stance(1)),
+            self.contact.soles_world,
+            self._torso_yaw_rad(),
+            self.dt_s,
+        )
+        self.solver.prepare(self._q)
+        self._prepared = _Prepared(state, tilt_excess, dcm, time.perf_counter() - t0)
+
     def step(
         self,
         frame: HumanFrame | None,
@@ -398,24 +439,18 @@ class Controller:
         ``lift_ahead`` (recordings only, :class:`~nao_imitation_env.control.weight_shift.
         LiftPreview`) is the single support the human enters shortly: the CoM moves over that
         stance foot before the lift."""
-        if self._q is None:
-            raise RuntimeError("Controller.reset(state) must be called before step()")
-        t0 = time.perf_counter()
+        if self._prepared is None:
+            self.prepare(state)
+        prepared, self._prepared = self._prepared, None
+        if prepared.state is not state:
+            raise ValueError("Controller.step: state is not the one given to prepare()")
+        t0 = time.perf_counter() - prepared.seconds
         new_frame = self._retarget(frame)
         targets = self._targets
-        planned_tilt = tilt_rad(self._torso_quat_wxyz())
-        if tilt_rad(state.torso_quat_wxyz) - planned_tilt > self.config.tipping_tilt_rad:
-            self._tipping = True
+        tilt_excess, dcm = prepared.tilt_excess_rad, prepared.dcm
 
         support_phase = targets.support_phase if targets is not None else SupportPhase.DOUBLE
         support_pose = support_frame_pose(support_phase, *self.contact.sole_poses())
-        dcm = self.capture.update(
-            state,
-            (self.contact.is_stance(0), self.contact.is_stance(1)),
-            self.contact.soles_world,
-            self._torso_yaw_rad(),
-            self.dt_s,
-        )
         self._update_contact(support_phase, dcm, state)
         polygon = SupportPolygon.from_feet(
             self.contact.phase, *self.contact.sole_poses(), frame="world"
@@ -429,7 +464,6 @@ class Controller:
             balance_out = self._balance(
                 targets, support_pose, polygon, cop, residual_com_m, preview, lift_ahead
             )
-            tilt_excess = tilt_rad(state.torso_quat_wxyz) - planned_tilt
             self._set_hqp_targets(targets, support_pose, balance_out, polygon, dcm, tilt_excess)
             if self.momentum_rate is not None:
                 self.momentum_rate.enabled = self.contact.phase != SupportPhase.DOUBLE
@@ -451,10 +485,24 @@ class Controller:
             # and only the servo offsets can have been clamped.
             self._q[self.nao.pin_q_idx] = command.q_cmd_rad
         self.servo.plan_moved_to(self._q[self.nao.pin_q_idx])
-        self.last = self._info(
-            state, targets, new_frame, support_pose, polygon, balance_out, cop, hqp, q_plan_rad, t0
-        )
+        self._info_args = (
+            state, targets, new_frame, support_pose, polygon, balance_out, cop, hqp, q_plan_rad,
+            time.perf_counter() - t0,
+        )  # fmt: skip
         return command
+
+    @property
+    def last(self) -> StepInfo | None:
+        """What the last :meth:`step` did (None before the first step after a reset). It is
+        made when first asked for, so that a real-time loop hands the command over first."""
+        self._make_info()
+        return self._last
+
+    def _make_info(self) -> None:
+        """The last step's StepInfo, from what it left (before anything of it changes)."""
+        if self._info_args is not None:
+            args, self._info_args = self._info_args, None
+            self._last = self._info(*args)
 
     def guard_report(self) -> dict[str, float | int]:
         """What the feasibility guard gave up so far: ``swing_limited_s``, ``guard_events``."""
@@ -724,7 +772,7 @@ class Controller:
         cop: np.ndarray | None,
         hqp: SolveResult | None,
         q_plan_rad: np.ndarray,
-        t0: float,
+        step_s: float,
     ) -> StepInfo:
         st = self.solver.state
         st.update(self._q)
@@ -770,5 +818,5 @@ class Controller:
             hqp=hqp,
             balance=balance_out,
             tipping=self._tipping,
-            step_ms=(time.perf_counter() - t0) * 1e3,
+            step_ms=step_s * 1e3,
         )

@@ -208,6 +208,7 @@ class HierarchicalQP:
         self._identity = np.eye(nv)
         self._v_start = np.zeros(nv)
         self.last_result: SolveResult | None = None
+        self._prepared = False  # the boxes' bounds are those of self.state.q
 
     @property
     def box_indices(self) -> np.ndarray:
@@ -223,8 +224,9 @@ class HierarchicalQP:
             HqpError: ``q`` has the wrong shape or non-finite entries (nothing is changed).
         """
         t_start = time.perf_counter()
-        self.state.update(q)
-        self._update_bounds()
+        if not self._prepared_for(q):
+            self.prepare(q)
+        self._prepared = False
         v = self._v_start.copy()
         basis = self._identity
         nb = len(self._box_idx)
@@ -253,6 +255,21 @@ class HierarchicalQP:
         )
         self.last_result = result
         return result
+
+    def prepare(self, q: np.ndarray) -> None:
+        """The part of :meth:`solve` that depends on ``q`` (nq,) alone: the kinematics and the
+        hard bounds of the level-0 boxes. A following ``solve(q)`` at the same ``q`` starts from
+        them (change no box in between); ``solve`` prepares itself otherwise.
+
+        Raises:
+            HqpError: ``q`` has the wrong shape or non-finite entries.
+        """
+        self.state.update(q)
+        self._update_bounds()
+        self._prepared = True
+
+    def _prepared_for(self, q: np.ndarray) -> bool:
+        return self._prepared and np.array_equal(q, self.state.q)
 
     def _update_bounds(self) -> None:
         """Intersect the hard boxes; where they cross, keep the bound nearer to zero velocity."""

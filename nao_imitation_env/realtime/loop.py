@@ -6,6 +6,7 @@ of the transport), top to bottom::
     if a pose of the stream is expected within the tick's window (:mod:`.pose_window`):
         idle until just before it is expected
     state = transport.read_state()             # encoders, IMU, FSRs
+    controller.prepare(state)                  # when imitating: the work without the pose
     pose  = the first pose that arrives after the read, waited for until the window's end
             if one is expected by then; else source.poll(now), the newest (never blocks)
     if the stream is fresh (age < stale_s) and calibrated:
@@ -286,6 +287,8 @@ class RealtimeLoop:
         if self._abort:
             return self._stop_reason
         self._measure_hands(state)
+        if self.mode == Mode.IMITATING and not self.stopping:
+            self.controller.prepare(state)  # what does not need the pose, before it
         t3 = clock()
         pose = self.source.poll(t3)
         if plan is not None and (pose is None or pose.arrival_s <= t2):

@@ -1,0 +1,81 @@
+"""``Controller.prepare(state)`` then ``step(frame, state)`` is the same tick as ``step`` alone.
+
+The real-time loop prepares each tick between its sensor read and the pose; evaluation and
+training call ``step`` only. Both run here in closed loop in MuJoCo on a bundled kick (double
+and single support, lifts and a landing), and every command, plan and balance output must be
+the same, bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import PROJECT_ROOT
+
+from nao_imitation_env.balance.phase import SupportPhase
+from nao_imitation_env.control.controller import Controller
+from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.human.source import TakeSource
+from nao_imitation_env.robot.model import NaoModel
+from nao_imitation_env.transport.mujoco_sim import MujocoTransport
+
+TAKE = PROJECT_ROOT / "mocap" / "demo" / "kick.mvnx"
+
+
+@pytest.fixture(scope="module")
+def nao() -> NaoModel:
+    return NaoModel.load()
+
+
+def _episode(nao: NaoModel, prepared: bool, ticks: int) -> list[tuple]:
+    """What every tick gave: command, plan, support phase, CoM reference, measured CoP."""
+    sim = MujocoTransport(nao)
+    controller = Controller(nao)
+    state = sim.reset()
+    controller.reset(state)
+    source = TakeSource(read_mvnx(TAKE))
+    out = []
+    for k in range(ticks):
+        if prepared:
+            controller.prepare(state)
+        command = controller.step(source.latest(k * controller.dt_s), state)
+        info = controller.last
+        out.append(
+            (command.q_cmd_rad, info.q_plan, int(info.support_phase), info.com_ref_world_m,
+             info.cop_world_m)
+        )  # fmt: skip
+        sim.send(command)
+        sim.wait_next_tick()
+        state = sim.read_state()
+    return out
+
+
+def test_prepared_ticks_equal_plain_steps_in_closed_loop(nao):
+    ticks = 250  # 5 s: the kick lifts the right foot and puts it down again
+    plain = _episode(nao, prepared=False, ticks=ticks)
+    prepared = _episode(nao, prepared=True, ticks=ticks)
+    phases = {tick[2] for tick in plain}
+    assert SupportPhase.DOUBLE in phases and len(phases) > 1, "the take must leave double support"
+    for k, (a, b) in enumerate(zip(plain, prepared, strict=True)):
+        for x, y in zip(a, b, strict=True):
+            if x is None or y is None:
+                assert x is y, f"tick {k}"
+            else:
+                assert np.array_equal(x, y), f"tick {k} differs"
+
+
+def test_step_refuses_a_state_other_than_the_prepared_one(nao):
+    sim = MujocoTransport(nao)
+    controller = Controller(nao)
+    state = sim.reset()
+    controller.reset(state)
+    controller.prepare(state)
+    with pytest.raises(RuntimeError, match="already prepared"):
+        controller.prepare(state)
+    other = sim.read_state()
+    frame = TakeSource(read_mvnx(TAKE)).latest(0.0)
+    with pytest.raises(ValueError, match="prepare"):
+        controller.step(frame, other)
+    controller.reset(state)  # a reset forgets what was prepared
+    controller.prepare(other)
+    controller.step(frame, other)
