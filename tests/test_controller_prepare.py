@@ -79,3 +79,23 @@ def test_step_refuses_a_state_other_than_the_prepared_one(nao):
     controller.reset(state)  # a reset forgets what was prepared
     controller.prepare(other)
     controller.step(frame, other)
+
+
+def test_solver_prepared_at_another_configuration_prepares_again(nao):
+    """``HierarchicalQP.prepare(q1)`` then ``solve(q2)``: the bounds and the self-collision rows
+    are those of ``q2`` (the same solution as without the prepare)."""
+    sim = MujocoTransport(nao)
+    state = sim.reset()
+    a, b = Controller(nao), Controller(nao)
+    a.reset(state)
+    b.reset(state)
+    assert any(c.configuration_only for lv in a.stack.levels for c in lv.constraints)
+    q1 = a.q_plan
+    q2 = q1.copy()
+    q2[nao.pin_q_idx] += np.random.default_rng(0).uniform(-0.3, 0.3, len(nao.pin_q_idx))
+    b.solver.prepare(q1)
+    plain, prepared = a.solver.solve(q2), b.solver.solve(q2)
+    assert np.array_equal(plain.v, prepared.v)
+    assert np.array_equal(a.solver.box_lower, b.solver.box_lower)
+    b.solver.prepare(q2)
+    assert np.array_equal(a.solver.solve(q1).v, b.solver.solve(q1).v)

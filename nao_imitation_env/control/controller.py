@@ -245,12 +245,16 @@ class StepInfo:
 @dataclass(frozen=True)
 class _Prepared:
     """What :meth:`Controller.prepare` found for the next step: the state it was given, the
-    measured torso tilt beyond the plan's (rad), the measured capture point (world, or None)
-    and its compute time (s)."""
+    measured torso tilt beyond the plan's (rad), the measured capture point (world, or None),
+    the planned soles then and the measured CoP on them (world, or None), and its compute time
+    (s). A sole moves only by a new placement (:class:`~.contact.Contact`), so the CoP holds
+    while the placements are the same objects."""
 
     state: RobotState
     tilt_excess_rad: float
     dcm: np.ndarray | None
+    soles: tuple[pin.SE3, pin.SE3]
+    cop: np.ndarray | None
     seconds: float
 
 
@@ -400,11 +404,12 @@ class Controller:
     # -- one tick --------------------------------------------------------------------------------
     def prepare(self, state: RobotState) -> None:
         """The part of the next :meth:`step` that needs only the measured ``state`` and the plan,
-        not the human frame: the tipping check, the measured capture point, and the HQP's
-        kinematics and hard bounds at the plan (:meth:`~nao_imitation_env.hqp.HierarchicalQP.
-        prepare`). A real-time loop calls it between its sensor read and the pose, so that less
-        lies between the pose and the command; :meth:`step` with the same ``state`` then goes
-        on from here (it prepares itself when not called first), with the same result."""
+        not the human frame: the tipping check, the measured capture point and centre of
+        pressure, and the HQP's kinematics, hard bounds and configuration-only rows at the plan
+        (:meth:`~nao_imitation_env.hqp.HierarchicalQP.prepare`). A real-time loop calls it
+        between its sensor read and the pose, so that less lies between the pose and the
+        command; :meth:`step` with the same ``state`` then goes on from here (it prepares
+        itself when not called first), with the same result."""
         if self._q is None:
             raise RuntimeError("Controller.reset(state) must be called before prepare()")
         if self._prepared is not None:
@@ -421,8 +426,10 @@ class Controller:
             self._torso_yaw_rad(),
             self.dt_s,
         )
+        soles = tuple(self.contact.soles_world)
+        cop = self._cop.measure(state, soles)
         self.solver.prepare(self._q)
-        self._prepared = _Prepared(state, tilt_excess, dcm, time.perf_counter() - t0)
+        self._prepared = _Prepared(state, tilt_excess, dcm, soles, cop, time.perf_counter() - t0)
 
     def step(
         self,
@@ -455,7 +462,9 @@ class Controller:
         polygon = SupportPolygon.from_feet(
             self.contact.phase, *self.contact.sole_poses(), frame="world"
         )
-        cop = self._cop.measure(state, self.contact.soles_world)
+        cop = prepared.cop
+        if any(a is not b for a, b in zip(prepared.soles, self.contact.soles_world, strict=True)):
+            cop = self._cop.measure(state, self.contact.soles_world)  # a sole was re-planned
 
         balance_out = None
         hqp = None

@@ -96,6 +96,8 @@ class SelfCollisionConstraint(Constraint):
         slack_weight: weight of the violation outside the hard level.
     """
 
+    configuration_only = True
+
     def __init__(
         self,
         model: pin.Model,

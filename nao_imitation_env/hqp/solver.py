@@ -257,15 +257,19 @@ class HierarchicalQP:
         return result
 
     def prepare(self, q: np.ndarray) -> None:
-        """The part of :meth:`solve` that depends on ``q`` (nq,) alone: the kinematics and the
-        hard bounds of the level-0 boxes. A following ``solve(q)`` at the same ``q`` starts from
-        them (change no box in between); ``solve`` prepares itself otherwise.
+        """The part of :meth:`solve` that depends on ``q`` (nq,) alone: the kinematics, the
+        hard bounds of the level-0 boxes and the rows of the configuration-only constraints
+        (``Constraint.configuration_only``, e.g. self-collision). A following ``solve(q)`` at
+        the same ``q`` starts from them (change no box in between); ``solve`` prepares itself
+        otherwise.
 
         Raises:
             HqpError: ``q`` has the wrong shape or non-finite entries.
         """
         self.state.update(q)
         self._update_bounds()
+        for stack in self._stacks:
+            stack.prepare(self.state, self.dt)
         self._prepared = True
 
     def _prepared_for(self, q: np.ndarray) -> bool:
@@ -339,7 +343,7 @@ class HierarchicalQP:
             # No freedom left and nothing to check: the level cannot change v; not evaluated.
             elapsed = time.perf_counter() - t0
             return LevelDiagnostics(name, SKIPPED, "none", nan, 0.0, elapsed, 0, 0), v, basis
-        if not stack.evaluate(self.state, self.dt):
+        if not stack.evaluate(self.state, self.dt, prepared=True):
             elapsed = time.perf_counter() - t0
             return LevelDiagnostics(name, INVALID, "none", nan, nan, elapsed, 0, n_z), v, basis
 

@@ -64,10 +64,21 @@ class StackedLevel:
         self.n_eq, self.n_ineq = m, p
         # Each task's and constraint's rows of the buffers, as views made once.
         self._task_views = [(self.jac[r], self.rhs[r]) for r in self._task_rows]
-        self._con_views = [(self.con[r], self.lower[r], self.upper[r]) for r in self._con_rows]
+        views = [(self.con[r], self.lower[r], self.upper[r]) for r in self._con_rows]
+        pairs = list(zip(self.constraints, views, strict=True))
+        self._con_prepared = [(c, v) for c, v in pairs if c.configuration_only]
+        self._con_each_tick = [(c, v) for c, v in pairs if not c.configuration_only]
 
-    def evaluate(self, state: KinematicState, dt: float) -> bool:
-        """Fill the buffers at ``state``; False if any entry is NaN (or a bound pair crosses)."""
+    def prepare(self, state: KinematicState, dt: float) -> None:
+        """Fill the rows of the constraints that depend on the configuration alone
+        (``Constraint.configuration_only``) at ``state``; the next ``evaluate(state, dt,
+        prepared=True)`` keeps them."""
+        for con, (con_rows, lower_rows, upper_rows) in self._con_prepared:
+            con_rows[...], lower_rows[...], upper_rows[...] = con.compute(state, dt)
+
+    def evaluate(self, state: KinematicState, dt: float, prepared: bool = False) -> bool:
+        """Fill the buffers at ``state`` (with ``prepared``, all but the rows :meth:`prepare`
+        filled at the same ``state``); False if any entry is NaN (or a bound pair crosses)."""
         for i, (task, rows, (jac_rows, rhs_rows)) in enumerate(
             zip(self.tasks, self._task_rows, self._task_views, strict=True)
         ):
@@ -85,9 +96,9 @@ class StackedLevel:
             if weight is not self._weight_src[i]:
                 self.weight[rows] = weight
                 self._weight_src[i] = weight
-        for con, (con_rows, lower_rows, upper_rows) in zip(
-            self.constraints, self._con_views, strict=True
-        ):
+        for con, (con_rows, lower_rows, upper_rows) in self._con_prepared if not prepared else ():
+            con_rows[...], lower_rows[...], upper_rows[...] = con.compute(state, dt)
+        for con, (con_rows, lower_rows, upper_rows) in self._con_each_tick:
             con_rows[...], lower_rows[...], upper_rows[...] = con.compute(state, dt)
         # A NaN or inf anywhere in the matrices makes their sum non-finite (finite entries of
         # these sizes cannot overflow). Bounds may be infinite; ``lower <= upper`` is False for

@@ -110,6 +110,10 @@ class Constraint(abc.ABC):
         name: label used in diagnostics.
     """
 
+    #: True when :meth:`compute` depends on the configuration and ``dt`` alone (no target,
+    #: nothing set between ticks), so that it can run before a tick's targets are set.
+    configuration_only = False
+
     def __init__(self, n_rows: int, slack_weight: float, name: str) -> None:
         self.n_rows = int(n_rows)
         self.name = name
