@@ -6,9 +6,11 @@ Run from the project root::
 
 The take (default: the bundled ``both_arms_raise``) is retargeted offline at 50 Hz with the
 kinematic robot (``nao-imitate retarget``'s loop) ``--repeats`` times. Printed: median and p99 of
-the whole :meth:`Controller.step` and of its HQP solve (the strict hierarchy on the real NAO
-stack, self-collision rows included), and, as the baseline measured in the same run, one
-weighted QP over the same tasks and constraints (``hqp.WeightedQP``) at the same configurations.
+the whole :meth:`Controller.step` (with its part after :meth:`Controller.prepare`, the part
+a real-time tick computes once it has the pose) and of its HQP solve (the strict hierarchy on
+the real NAO stack, self-collision rows included), and, as the baseline measured in the same
+run, one weighted QP over the same tasks and constraints (``hqp.WeightedQP``) at the same
+configurations.
 Then the residual policy's compute per tick on the same ticks: the observation
 (:class:`~nao_imitation_env.policy.observation.Observer` with the take's CoM preview) and the
 numpy forward pass of a ``policy.npz`` (``--policy``, default a 64-64 tanh MLP of the shipped
@@ -51,7 +53,7 @@ def main() -> None:
     mlp = MlpPolicy.load(args.policy) if args.policy else MlpPolicy.random()
     nao = NaoModel.load()
     take = read_mvnx(args.take)
-    step, hqp, weighted, observe, forward = [], [], [], [], []
+    step, after_pose, hqp, weighted, observe, forward = [], [], [], [], [], []
     preview = ComPreview(take)
     for _ in range(args.repeats):
         controller = Controller(nao)
@@ -66,8 +68,12 @@ def main() -> None:
             q_before = q
             state = robot.state(q, t)
             t0 = time.perf_counter()
+            controller.prepare(state)
+            t1 = time.perf_counter()
             controller.step(source.latest(t), state)
-            step.append(time.perf_counter() - t0)
+            t2 = time.perf_counter()
+            step.append(t2 - t0)
+            after_pose.append(t2 - t1)
             info = controller.last
             hqp.append(info.hqp.solve_time_s)
             t0 = time.perf_counter()
@@ -86,6 +92,7 @@ def main() -> None:
     base = stats("one weighted QP, same tasks (baseline)", weighted)
     stats("strict hierarchy (HierarchicalQP)", hqp, base)
     stats("whole Controller.step", step, base)
+    stats("  of it after prepare (needs the pose)", after_pose, base)
     print(f"residual policy ({mlp.name}), per tick:")
     stats("observation (Observer + CoM preview)", observe)
     stats("numpy forward pass (policy.npz)", forward)
