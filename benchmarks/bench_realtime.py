@@ -13,9 +13,9 @@ for the next one. Printed: tick time (compute per tick, without its waits) and w
 work ended after its due time; latency (command handed to the transport minus the arrival of
 the datagram whose pose it used) and its parts: before the tick was ready for the pose (the
 pose waiting for a tick and its sensor read), from the pose to the loop taking it, and the
-controller (and its thread CPU time); median, p99 and max, and the deadline misses; beside
-them the blocking ``setAngles`` round trip of 24 joints to the same stand-in, measured in the
-same run (``bench_naoqi.measure``).
+controller (its thread's CPU time and time preempted); median, p99 and max, and the deadline
+misses; beside them the blocking ``setAngles`` round trip of 24 joints to the same stand-in,
+measured in the same run (``bench_naoqi.measure``).
 """
 
 from __future__ import annotations
@@ -111,6 +111,10 @@ def main() -> None:
         ("  pose ready -> loop has it", parts[:, 1]),
         ("  controller (loop has it -> command)", parts[:, 2]),
         ("    of it on the CPU (the thread's time)", np.array(controller.cpu_s) * 1e3),
+        (
+            "    of it waiting for a CPU (run queue)",
+            np.array(controller.run_queue_s or [np.nan]) * 1e3,
+        ),
         ("robot state read -> pose taken", parts[:, 3]),
         ("baseline: setAngles 24 joints, blocking", baseline),
     ):
@@ -128,18 +132,31 @@ def main() -> None:
 
 
 class ThreadTimedController(Controller):
-    """A :class:`Controller` that keeps the thread CPU time of every step (s): the rest of a
-    step's wall time the thread was preempted or waiting."""
+    """A :class:`Controller` that keeps, per step (s), the thread's CPU time and, where Linux
+    tells it (``/proc/thread-self/schedstat``), the time the thread was runnable but waiting
+    for a CPU (preempted); the rest of the step's wall time it was blocked (the GIL, I/O)."""
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.cpu_s: list[float] = []
+        self.run_queue_s: list[float] = []
 
     def step(self, *args, **kwargs):
-        t0 = time.thread_time()
+        q0, t0 = run_queue_s(), time.thread_time()
         command = super().step(*args, **kwargs)
         self.cpu_s.append(time.thread_time() - t0)
+        if q0 is not None:
+            self.run_queue_s.append(run_queue_s() - q0)
         return command
+
+
+def run_queue_s() -> float | None:
+    """Seconds this thread has waited on a run queue so far (None where not known)."""
+    try:
+        with open("/proc/thread-self/schedstat") as f:
+            return int(f.read().split()[1]) * 1e-9
+    except OSError:
+        return None
 
 
 def latency_parts(record, start_s: float) -> tuple[float, float, float, float]:
