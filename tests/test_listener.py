@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import socket
 import struct
+import threading
 import time
 
 import numpy as np
@@ -430,3 +431,42 @@ def test_close_stops_the_thread_and_frees_the_port():
 @given(st.integers(0, WRAP - 1), st.integers(-(2**31) + 1, 2**31 - 1))
 def test_serial_diff_is_the_signed_distance_modulo_2_to_32(b, d):
     assert serial_diff((b + d) % WRAP, b) == d
+
+
+def test_a_waiting_consumer_takes_in_the_datagrams_itself_in_order():
+    """``receive_until``: the calling thread reads and parses the datagrams while it waits (no
+    hand-over from the background thread), in their order, with every datagram accounted for."""
+    published: list[tuple[int, int]] = []  # (sample, thread that published it)
+
+    def record(sample):
+        if not published or published[-1][0] != sample.frame.sample:
+            published.append((sample.frame.sample, threading.get_ident()))
+
+    n = 120
+    with MvnListener(port=0, on_sample=record) as listener:
+        sender = Sender(listener.port)
+        try:
+            # Nothing arrives: it returns at until_s with nothing done.
+            listener.receive_until(lambda: False, time.monotonic() + 0.05)
+            assert published == []
+
+            def send_all():
+                time.sleep(0.05)
+                for k in range(n):
+                    sender.send(*split_pose(k), *datagrams(k, parts="jc"))
+                    time.sleep(0.001)
+
+            thread = threading.Thread(target=send_all)
+            thread.start()
+            done = lambda: len(published) == n  # noqa: E731
+            listener.receive_until(done, time.monotonic() + 20.0)
+            thread.join()
+            assert done(), f"{len(published)} of {n} poses"
+        finally:
+            sender.close()
+        samples = [s for s, _ in published]
+        assert samples == list(range(n)), "taken in out of order"
+        assert {t for _, t in published} == {threading.get_ident()}
+        delivered(listener, sender)
+        stats = listener.stats()
+        assert stats.samples == n and stats.lost == 0 and stats.accounted == stats.datagrams

@@ -465,6 +465,7 @@ class MvnListener:
         self._sender = self._parse_sender(sender)
         self._on_sample = on_sample
         self._lock = threading.Condition()
+        self._receiving = threading.Lock()  # held while datagrams are read and taken in
         address = resolve_ipv4(bind, port, "listen address", min_port=0)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -531,16 +532,45 @@ class MvnListener:
                 return  # closed under us
             if wake in ready:
                 return
-            while True:
+            self._drain()
+
+    def receive_until(self, done: Callable[[], bool], until_s: float) -> None:
+        """Take in the datagrams in the calling thread until ``done()`` is true or the
+        monotonic clock reaches ``until_s``: a consumer waiting for the next pose has it as soon
+        as its own thread runs, with no hand-over from the background thread, which takes in
+        none meanwhile (so the datagrams keep their order). ``done`` is called first."""
+        sock = self._sock
+        with self._receiving:
+            while not done():
+                left = until_s - time.monotonic()
+                if left <= 0.0 or self._closed:
+                    return
                 try:
-                    data, source = sock.recvfrom(MAX_DATAGRAM_BYTES)
-                except (BlockingIOError, InterruptedError):
+                    ready, _, _ = select.select([sock], [], [], left)
+                except (OSError, ValueError):
+                    return  # closed under us
+                if ready:
+                    self._take_in()
+
+    def _drain(self) -> None:
+        with self._receiving:
+            self._take_in()
+
+    def _take_in(self) -> None:
+        """Every datagram waiting on the socket, in order (the caller holds ``_receiving``)."""
+        sock = self._sock
+        while True:
+            try:
+                data, source = sock.recvfrom(MAX_DATAGRAM_BYTES)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:  # e.g. ICMP errors surfacing on some platforms
+                if self._closed:
                     break
-                except OSError as exc:  # e.g. ICMP errors surfacing on some platforms
-                    with self._lock:
-                        self._assembler.stats.last_error = f"socket error: {exc}"
-                    break
-                self._handle(data, source)
+                with self._lock:
+                    self._assembler.stats.last_error = f"socket error: {exc}"
+                break
+            self._handle(data, source)
 
     def _handle(self, data: bytes, source: tuple[str, int]) -> None:
         sample = None

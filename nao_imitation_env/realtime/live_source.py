@@ -119,7 +119,7 @@ class LiveSource:
     ) -> None:
         self.calibration_s = float(calibration_s)
         self._on_pose = on_pose
-        self._lock = threading.Condition()  # notified at every new pose
+        self._lock = threading.Lock()
         self._newest: LivePose | None = None
         self._arrivals: deque[float] = deque(maxlen=ARRIVALS_KEPT)
         self._pending: StreamSample | None = None
@@ -163,7 +163,6 @@ class LiveSource:
                 return
             self._newest = pose
             self._arrivals.append(pose.arrival_s)
-            self._lock.notify_all()
             if not self._window_done:
                 if self._window_start_s is None:
                     self._window_start_s = pose.arrival_s
@@ -203,12 +202,16 @@ class LiveSource:
         return last + max(1, math.ceil(since / period - 0.5)) * period, period
 
     def wait_for_pose(self, after_s: float, until_s: float) -> LivePose | None:
-        with self._lock:
-            while self._newest is None or self._newest.arrival_s <= after_s:
-                left = until_s - time.monotonic()
-                if left <= 0.0 or not self._lock.wait(left):
-                    break
-            return self._newest
+        """As :meth:`RealtimeSource.wait_for_pose`; the waiting thread takes in the datagrams
+        itself (:meth:`MvnListener.receive_until`): the pose needs no hand-over between
+        threads."""
+
+        def arrived() -> bool:
+            newest = self.poll(0.0)
+            return newest is not None and newest.arrival_s > after_s
+
+        self.listener.receive_until(arrived, until_s)
+        return self.poll(0.0)
 
     def calibration(self) -> HumanCalibration | None:
         """Computed once, on the first call after the N-pose window has passed. If those frames
