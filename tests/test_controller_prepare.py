@@ -99,3 +99,22 @@ def test_solver_prepared_at_another_configuration_prepares_again(nao):
     assert np.array_equal(a.solver.box_lower, b.solver.box_lower)
     b.solver.prepare(q2)
     assert np.array_equal(a.solver.solve(q1).v, b.solver.solve(q1).v)
+
+
+def test_solver_whose_kinematics_moved_after_prepare_prepares_again(nao):
+    """``prepare(q1)``, the shared kinematics moved to ``q2`` by someone else, ``solve(q2)``:
+    the bounds and rows are those of ``q2``, and ``solve(q1)`` then is at ``q1`` again."""
+    sim = MujocoTransport(nao)
+    state = sim.reset()
+    a, b = Controller(nao), Controller(nao)
+    a.reset(state)
+    b.reset(state)
+    q1 = a.q_plan
+    q2 = q1.copy()
+    q2[nao.pin_q_idx] += np.random.default_rng(1).uniform(-0.3, 0.3, len(nao.pin_q_idx))
+    b.solver.prepare(q1)
+    b.solver.state.update(q2)
+    assert np.array_equal(a.solver.solve(q2).v, b.solver.solve(q2).v)
+    b.solver.prepare(q1)
+    b.solver.state.update(q2)
+    assert np.array_equal(a.solver.solve(q1).v, b.solver.solve(q1).v)

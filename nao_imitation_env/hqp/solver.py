@@ -208,7 +208,7 @@ class HierarchicalQP:
         self._identity = np.eye(nv)
         self._v_start = np.zeros(nv)
         self.last_result: SolveResult | None = None
-        self._prepared = False  # the boxes' bounds are those of self.state.q
+        self._prepared_q: np.ndarray | None = None  # the q of the bounds and prepared rows
 
     @property
     def box_indices(self) -> np.ndarray:
@@ -226,7 +226,7 @@ class HierarchicalQP:
         t_start = time.perf_counter()
         if not self._prepared_for(q):
             self.prepare(q)
-        self._prepared = False
+        self._prepared_q = None
         v = self._v_start.copy()
         basis = self._identity
         nb = len(self._box_idx)
@@ -266,14 +266,19 @@ class HierarchicalQP:
         Raises:
             HqpError: ``q`` has the wrong shape or non-finite entries.
         """
+        self._prepared_q = None
         self.state.update(q)
         self._update_bounds()
         for stack in self._stacks:
             stack.prepare(self.state, self.dt)
-        self._prepared = True
+        self._prepared_q = self.state.q.copy()
 
     def _prepared_for(self, q: np.ndarray) -> bool:
-        return self._prepared and np.array_equal(q, self.state.q)
+        """True if the bounds and prepared rows are those of ``q`` and the kinematics still are."""
+        prepared = self._prepared_q
+        return (
+            prepared is not None and np.array_equal(q, prepared) and np.array_equal(q, self.state.q)
+        )
 
     def _update_bounds(self) -> None:
         """Intersect the hard boxes; where they cross, keep the bound nearer to zero velocity."""
