@@ -538,9 +538,13 @@ class MvnListener:
         """Take in the datagrams in the calling thread until ``done()`` is true or the
         monotonic clock reaches ``until_s``: a consumer waiting for the next pose has it as soon
         as its own thread runs, with no hand-over from the background thread, which takes in
-        none meanwhile (so the datagrams keep their order). ``done`` is called first."""
+        none meanwhile (so the datagrams keep their order). ``done`` is called first. Returns
+        by ``until_s`` even while the background thread is taking in a burst."""
         sock = self._sock
-        with self._receiving:
+        left = until_s - time.monotonic()
+        if left <= 0.0 or not self._receiving.acquire(timeout=left):
+            return
+        try:
             while not done():
                 left = until_s - time.monotonic()
                 if left <= 0.0 or self._closed:
@@ -551,6 +555,8 @@ class MvnListener:
                     return  # closed under us
                 if ready:
                     self._take_in()
+        finally:
+            self._receiving.release()
 
     def _drain(self) -> None:
         with self._receiving:

@@ -12,8 +12,8 @@ uses is about ``r`` older than the pose (not a whole window). If the target is e
 the read: nothing later would fit).
 
 ``c`` and ``r`` are the ``QUANTILE`` of the last ``HISTORY`` ticks (``c`` of those that ran the
-controller, half a period before any; ``r`` with ``m / 4`` more), so the window shrinks on its
-own when the machine is loaded or a tick does more (a viewer, a video).
+controller, half a period before any; ``r`` with ``READ_SLACK_S`` more), so the window shrinks on
+its own when the machine is loaded or a tick does more (a viewer, a video).
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from collections import deque
 HISTORY = 50
 #: Quantile of the history a budget covers.
 QUANTILE = 0.9
+#: Kept on top of the read's quantile, s, so that the read most often ends before the pose.
+READ_SLACK_S = 0.0005
 
 
 class PoseWindow:
@@ -42,7 +44,7 @@ class PoseWindow:
         self.margin_s = float(margin_s)
         self._after: deque[float] = deque(maxlen=HISTORY)
         self._before: deque[float] = deque(maxlen=HISTORY)
-        self._budgets_s = (0.25 * self.margin_s, 0.5 * self.period_s)
+        self._budgets_s = (READ_SLACK_S, 0.5 * self.period_s)
 
     def budgets_s(self) -> tuple[float, float]:
         """(``r``, ``c``): the time kept for the read before the pose and for the work after."""
@@ -74,7 +76,7 @@ class PoseWindow:
         if after_pose_s is not None:
             self._after.append(after_pose_s)
         after = _quantile(self._after) if self._after else self._budgets_s[1]
-        self._budgets_s = (_quantile(self._before) + 0.25 * self.margin_s, after)
+        self._budgets_s = (_quantile(self._before) + READ_SLACK_S, after)
 
 
 def _quantile(values: deque[float]) -> float:
