@@ -3,7 +3,7 @@ work after the pose, reads the state just before the pose, and gives up on poses
 
 import pytest
 
-from nao_imitation_env.realtime.pose_window import HISTORY, PoseWindow
+from nao_imitation_env.realtime.pose_window import CATCH_UP_S, HISTORY, PoseWindow
 
 T = 0.020  # 50 Hz ticks
 M = 0.002
@@ -36,9 +36,14 @@ def test_a_pose_expected_after_the_window_is_not_waited_for():
     # during the read is taken instead (the read comes first, at once).
     read_at, until = window.plan(due, due, (due + 0.0005, 1 / 60))
     assert read_at == due and due + 0.0005 < until
-    # A tick that started late has a shorter window, none once it is gone.
-    assert window.plan(due, due + 0.0139, (due + 0.0139, 1 / 60)) is not None
-    assert window.plan(due, due + 0.0142, (due + 0.0139, 1 / 60)) is None
+    # A tick that started a little late has a shorter window; one that started later than
+    # CATCH_UP_S does not wait (it catches up), nor one whose window is gone.
+    late = due + CATCH_UP_S - 1e-6
+    assert window.plan(due, late, (late + 0.001, 1 / 60))[1] == pytest.approx(due + T - 0.004 - M)
+    assert window.plan(due, late + 0.0002, (late + 0.001, 1 / 60)) is None
+    short = trained(read_s=0.0015, after_s=0.0155)  # window ends 2.5 ms after the due time
+    assert short.plan(due, due + 0.0015, (due + 0.0015, 1 / 60)) is not None
+    assert short.plan(due, due + 0.0015, (due + 0.0026, 1 / 60)) is None
 
 
 def test_the_window_shrinks_as_the_work_after_the_pose_grows():

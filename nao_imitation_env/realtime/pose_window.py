@@ -5,9 +5,10 @@ hand over the command and finish its work, and it ends a margin ``m`` before ``t
 the pose it reads the robot state, which takes ``r``. It started at ``t``; the stream expects
 its poses at ``a + j P`` (``j >= 0``). The tick takes the first pose that arrives after its
 read, waiting for it until ``u = t_k + T - c - m`` at most, and only when one is expected by
-``u``; otherwise it takes the newest pose at once. The read is timed for the *target*, the first
-pose expected at or after ``t + r``: it starts at ``target - r``, so the state the controller
-uses is about ``r`` older than the pose (not a whole window). If the target is expected after
+``u`` and the tick started at most ``CATCH_UP_S`` late; otherwise it takes the newest pose at
+once. The read is timed for the *target*, the first pose expected at or after ``t + r``: it
+starts at ``target - r``, so the state the controller uses is about ``r`` older than the pose
+(not a whole window). If the target is expected after
 ``u``, the read starts at once and the tick takes the pose expected before it (it arrives during
 the read: nothing later would fit).
 
@@ -27,6 +28,9 @@ HISTORY = 50
 QUANTILE = 0.9
 #: Kept on top of the read's quantile, s, so that the read most often ends before the pose.
 READ_SLACK_S = 0.0005
+#: A tick that starts this much after its due time does not wait, s: it catches up (after a
+#: tick that ran long, the next ones do not wait into their own periods one after the other).
+CATCH_UP_S = 0.002
 
 
 class PoseWindow:
@@ -56,7 +60,7 @@ class PoseWindow:
         """(read at, wait until) in clock seconds for the tick due at ``due_s``, started at
         ``now_s``, with the stream's ``forecast`` (next pose expected at, its period); None: do
         not wait."""
-        if forecast is None:
+        if forecast is None or now_s - due_s > CATCH_UP_S:
             return None
         next_s, stream_period_s = forecast
         read_s, after_s = self.budgets_s()
