@@ -3,19 +3,20 @@
 Run from the project root::
 
     python benchmarks/bench_realtime.py [--seconds 60] [--rate 50] [--stream-rate 240]
-        [--take TAKE.mvnx] [--no-wait]
+        [--take TAKE.mvnx] [--no-wait] [--tick-margin-ms MS]
 
 Processes: ``nao-imitate stream TAKE --loop --hold 2.5 [--rate HZ]`` plays MVN Analyze (UDP; at
 the take's rate, 60 Hz as Awinda, or resampled, 240 Hz as an MVN Link suit), this process runs
 the real-time loop (listener -> controller -> NaoqiTransport), ``nao-imitate standin`` is the
 robot (libqi, MuJoCo). ``--no-wait``: the ticks take the newest pose at once instead of waiting
-for the next one. Printed: tick time (compute per tick, without its waits) and when the tick's
-work ended after its due time; latency (command handed to the transport minus the arrival of
-the datagram whose pose it used) and its parts: before the tick was ready for the pose (the
-pose waiting for a tick and its sensor read), from the pose to the loop taking it, and the
-controller (its thread's CPU time and time preempted); median, p99 and max, and the deadline
-misses; beside them the blocking ``setAngles`` round trip of 24 joints to the same stand-in,
-measured in the same run (``bench_naoqi.measure``).
+for the next one; ``--tick-margin-ms``: the margin a waiting tick's work keeps before the next
+tick (``LoopConfig.tick_margin_s``). Printed: tick time (compute per tick, without its waits)
+and when the tick's work ended after its due time; latency (command handed to the transport
+minus the arrival of the datagram whose pose it used) and its parts: before the tick was ready
+for the pose (the pose waiting for a tick and its sensor read), from the pose to the loop
+taking it, and the controller (its thread's CPU time and time preempted); median, p99 and max,
+and the deadline misses; beside them the blocking ``setAngles`` round trip of 24 joints to the
+same stand-in, measured in the same run (``bench_naoqi.measure``).
 """
 
 from __future__ import annotations
@@ -52,6 +53,9 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=1000, help="baseline round trips")
     parser.add_argument("--stream-rate", type=float, default=None, help="stream --rate HZ")
     parser.add_argument("--no-wait", action="store_true", help="take the newest pose at once")
+    parser.add_argument(
+        "--tick-margin-ms", type=float, default=None, help="LoopConfig.tick_margin_s, in ms"
+    )
     args = parser.parse_args()
 
     robot = StandinProcess().start()
@@ -70,7 +74,8 @@ def main() -> None:
             env=env, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         controller = ThreadTimedController(nao, ControllerConfig(control_rate_hz=args.rate))
-        config = LoopConfig(duration_s=args.seconds, wait_for_pose=not args.no_wait)
+        margin = {} if args.tick_margin_ms is None else {"tick_margin_s": args.tick_margin_ms / 1e3}
+        config = LoopConfig(duration_s=args.seconds, wait_for_pose=not args.no_wait, **margin)
         counted = []  # the ticks that counted a latency
 
         def keep(loop: RealtimeLoop) -> None:

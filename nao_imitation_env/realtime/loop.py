@@ -100,11 +100,12 @@ class LoopConfig:
         dry_run: the transport sends nothing; status lines say so.
         wait_for_pose: a tick waits, bounded, for the stream's next pose (module docstring);
             False: it takes the newest pose at once.
-        tick_margin_s: a waiting tick's work ends this long before the next tick is due. Small:
-            with 50 Hz ticks a 60 Hz stream's poses fall at five phases of the period, and a
-            tick's window (the period less the work after the pose and this margin) holds one
-            for every phase only while the two stay under a tick period less a stream period
-            (3.3 ms); a tick that ends late only starts the next one late (a miss is a period).
+        tick_margin_s: a waiting tick's work ends this long before the next tick is due. With
+            50 Hz ticks a 60 Hz stream's poses fall at five phases of the period, and a tick's
+            window (the period less the work after the pose and this margin) holds one for
+            every phase only while the two stay under a tick period less a stream period
+            (3.3 ms): 0.5 ms does that on a machine with time to spare, but leaves less room
+            for a tick that runs long on a loaded one.
     """
 
     stale_s: float = 0.2
@@ -116,7 +117,7 @@ class LoopConfig:
     status_period_s: float = 1.0
     dry_run: bool = False
     wait_for_pose: bool = True
-    tick_margin_s: float = 0.0005
+    tick_margin_s: float = 0.002
 
 
 def transport_fault(exc: BaseException) -> str | None:
