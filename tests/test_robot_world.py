@@ -17,7 +17,12 @@ from nao_imitation_env.evaluation.takes import bundled_takes
 from nao_imitation_env.robot import NaoModel
 from nao_imitation_env.robot.constants import JOINT_NAMES
 from nao_imitation_env.transport.mujoco_sim import MujocoTransport, Perturbations
-from nao_imitation_env.transport.robot_world import RobotWorldRanges, UnknownWorldError, play
+from nao_imitation_env.transport.robot_world import (
+    MotorHeat,
+    RobotWorldRanges,
+    UnknownWorldError,
+    play,
+)
 
 QUIET = RobotWorldRanges(push_force_n=(0.0, 0.0), backlash_rad=(0.0, 0.0))
 
@@ -94,24 +99,29 @@ def test_latency_delays_the_measured_response_by_the_drawn_ticks(nao, latency_s)
 
 
 def test_servos_masses_and_friction_are_changed_in_the_mujoco_model(nao):
-    sim = MujocoTransport(nao, seed=11, world=RobotWorldRanges(hot_probability=0.5))
+    sim = MujocoTransport(nao, seed=11, world=RobotWorldRanges(motor_start_c=(25.0, 80.0)))
     m, w, nominal = sim.model, sim.world, nao.mj_model
+    derating = MotorHeat(w.motor_start_c, nominal.actuator_forcerange[:, 1]).derating()
     np.testing.assert_allclose(
-        m.actuator_gainprm[:, 0], nominal.actuator_gainprm[:, 0] * w.stiffness_scale
+        m.actuator_gainprm[:, 0], nominal.actuator_gainprm[:, 0] * w.stiffness_scale * derating
     )
-    assert 0.7 * 0.35 * 0.6 <= w.stiffness_scale.min() and w.stiffness_scale.max() <= 1.3
+    assert 0.7 * 0.35 <= w.stiffness_scale.min() and w.stiffness_scale.max() <= 1.3
     # The leg servos are drawn between HULKs' identified gain (21.1) and the model's 60.
     legs = sim._leg_servos
+    cool = derating == 1.0
     assert legs.sum() == 11  # one servo for the coupled HipYawPitch
-    kp_legs = m.actuator_gainprm[legs & ~w.hot, 0]
+    kp_legs = m.actuator_gainprm[legs & cool, 0]
     assert kp_legs.min() >= 21.1 * 0.7 - 1e-9 and kp_legs.max() <= 60.0 * 1.3 + 1e-9
-    assert np.all(m.actuator_gainprm[~legs & ~w.hot, 0] >= 21.1 * 0.7 - 1e-9)
-    assert w.hot.any()
+    assert np.all(m.actuator_gainprm[~legs & cool, 0] >= 21.1 * 0.7 - 1e-9)
+    # Hot motors (over 60 C at the start) lose stiffness and torque; the battery scales all.
+    hot = w.motor_start_c > 60.0
+    assert hot.any() and np.all(derating[hot] < 1.0) and np.all(derating >= 0.7)
+    assert 21.6 / 25.2 <= w.battery_scale <= 1.0
     np.testing.assert_allclose(
-        m.actuator_forcerange[w.hot],
-        nominal.actuator_forcerange[w.hot] * w.torque_scale[w.hot, None],
+        m.actuator_forcerange,
+        nominal.actuator_forcerange * (w.battery_scale * derating)[:, None],
     )
-    assert np.all(m.actuator_forcerange[w.hot, 1] < nominal.actuator_forcerange[w.hot, 1])
+    assert np.all(m.actuator_forcerange[hot, 1] < nominal.actuator_forcerange[hot, 1])
     np.testing.assert_allclose(m.body_mass, nominal.body_mass * w.mass_scale)
     assert not np.allclose(m.body_mass, nominal.body_mass)
     assert abs(m.body_mass.sum() / nominal.body_mass.sum() - 1.0) < 0.05

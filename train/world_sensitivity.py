@@ -49,6 +49,8 @@ VARIANTS: dict[str, RobotWorldRanges] = {
         BASE, backlash_rad=(math.radians(1.0), math.radians(2.0))
     ),
     "IMU tilt bias 3 deg": dataclasses.replace(BASE, imu_tilt_bias_rad=math.radians(3.0)),
+    "sole edge radius 8-12 mm": dataclasses.replace(BASE, sole_edge_radius_m=(0.008, 0.012)),
+    "battery x0.6-0.7": dataclasses.replace(BASE, battery_scale=(0.6, 0.7)),
     "all of the above at once": dataclasses.replace(
         BASE,
         latency_s=(0.06, 0.08),
@@ -58,6 +60,8 @@ VARIANTS: dict[str, RobotWorldRanges] = {
         fsr_dropout=(0.2, 0.4),
         backlash_rad=(math.radians(1.0), math.radians(2.0)),
         imu_tilt_bias_rad=math.radians(3.0),
+        sole_edge_radius_m=(0.008, 0.012),
+        battery_scale=(0.6, 0.7),
     ),
 }
 

@@ -20,10 +20,11 @@ with the same seed are identical and runs with different seeds differ.
 nominal world) makes the simulated NAO robot-like: every reset draws a
 :class:`~nao_imitation_env.transport.robot_world.RobotWorld` from its own stream of the seed
 (the start offsets and push times stay those of the nominal world) and applies it: servo gains,
-damping and torque limits, link masses and CoMs, floor friction edited in this transport's
-MuJoCo model; commands reaching the servos ``latency_s`` later (to the physics step) through the
-backlash play; IMU and FSR readings with their errors, noise and dropouts; pushes of the drawn
-force.
+damping, the motors' torque-speed lines and torque limits, link masses and CoMs, floor friction,
+the rubber soles' contact boxes edited in this transport's MuJoCo model; the
+motors heating tick by tick and the hot ones derated; commands reaching the servos
+``latency_s`` later (to the physics step) through the backlash play; IMU and FSR readings with
+their errors, noise and dropouts; pushes of the drawn force.
 """
 
 from __future__ import annotations
@@ -44,12 +45,13 @@ from nao_imitation_env.robot.constants import (
     JOINT_NAMES,
     N_JOINTS,
     SOLE_SITES,
+    V_MAX_RAD_S,
 )
 from nao_imitation_env.robot.model import NaoModel
 from nao_imitation_env.robot.sensors import SensorLayout, set_servo_stiffness
 from nao_imitation_env.robot.sensors import mj_id as _id
 from nao_imitation_env.robot.soles import SOLE_GEOMS, sole_corners_local
-from nao_imitation_env.transport.robot_world import RobotWorld, RobotWorldRanges, play
+from nao_imitation_env.transport.robot_world import MotorHeat, RobotWorld, RobotWorldRanges, play
 
 #: Name of the floor geom in ``models/scene.xml``.
 FLOOR_GEOM = "floor"
@@ -275,6 +277,7 @@ class MujocoTransport:
                 "body_inertia",
                 "body_ipos",
                 "geom_friction",
+                "geom_size",
             )
         }
         self._kp = self.model.actuator_gainprm[:, 0].copy()
@@ -283,6 +286,10 @@ class MujocoTransport:
             for i in range(self.model.nu)
         ]
         self._leg_servos = np.array([n.endswith(_LEG_JOINT_ENDINGS) for n in names])
+        # Back-EMF damping of each servo's motor, N m s/rad: its torque-speed line runs from the
+        # stall torque (the force limit) at rest to 0 at the no-load speed (the velocity limit).
+        v_max = np.array([V_MAX_RAD_S[JOINT_NAMES.index(n)] for n in names])
+        self._motor_damping = self._nominal["actuator_forcerange"][:, 1] / v_max
         self._pending: list[tuple[int, np.ndarray, float]] = []  # (due step, ctrl, stiffness)
         self._step = 0
         self._latency_steps = 0
@@ -309,7 +316,7 @@ class MujocoTransport:
             [_id(m, obj.mjOBJ_BODY, FOOT_BODIES[s]) for s in ("left", "right")], dtype=int
         )
         self._sole_geoms = [_id(m, obj.mjOBJ_GEOM, SOLE_GEOMS[s]) for s in ("left", "right")]
-        # The sole boxes' bottom corners in their geom frames (the world draws never resize them).
+        # The sole boxes' bottom corners in their geom frames (the robot-like world redraws them).
         self._sole_corners_local = [sole_corners_local(m, g) for g in self._sole_geoms]
         self._qpos_idx = np.asarray(self.nao.mj_qpos_idx)
         self._qvel_idx = np.asarray(self.nao.mj_qvel_idx)
@@ -445,6 +452,11 @@ class MujocoTransport:
         finally:
             m.opt.disableflags &= ~_SENSOR_OFF
         self._step = end
+        if self.world is not None:
+            # The motors heat with the torque of the last physics step (their time constant is
+            # thousands of ticks).
+            self._heat.step(d.actuator_force, self.control_period_s)
+            self._derate()
         self._stale = True
         return float(d.time)
 
@@ -578,17 +590,38 @@ class MujocoTransport:
         self.world = w
         self._noise_rng = np.random.default_rng(self._world_rng.integers(2**63))
         self._latency_steps = round(w.latency_s / float(m.opt.timestep))
-        self._kp = self._nominal["actuator_gainprm"][:, 0] * w.stiffness_scale
-        m.actuator_biasprm[:, 2] = self._nominal["actuator_biasprm"][:, 2] * w.lag_scale
+        stall_nm = self._nominal["actuator_forcerange"][:, 1]
+        self._heat = MotorHeat(w.motor_start_c, stall_nm)
+        self._kp_world = self._nominal["actuator_gainprm"][:, 0] * w.stiffness_scale
+        self._force_world = self._nominal["actuator_forcerange"] * w.torque_scale[:, None]
+        self._derate()
         dofs = m.jnt_dofadr[m.actuator_trnid[:, 0]]
-        m.dof_damping[dofs] = self._nominal["dof_damping"][dofs] * w.lag_scale
-        m.actuator_forcerange[:] = self._nominal["actuator_forcerange"] * w.torque_scale[:, None]
+        # The motor's torque-speed line: the joint carries at least the back-EMF damping b and
+        # the servo gives back what b adds over the joint's own damping d, so that below the
+        # force limit F the total damping is the lagged d + kv, and at F the joint turns at
+        # most F / b (the no-load speed at the full battery and stall torque).
+        passive = self._nominal["dof_damping"][dofs] * w.lag_scale
+        joint = np.maximum(passive, self._motor_damping)
+        m.dof_damping[dofs] = joint
+        servo = self._nominal["actuator_biasprm"][:, 2] * w.lag_scale  # -kv
+        m.actuator_biasprm[:, 2] = servo + (joint - passive)
         m.body_mass[:] = self._nominal["body_mass"] * w.mass_scale
         m.body_inertia[:] = self._nominal["body_inertia"] * w.mass_scale[:, None]
         m.body_ipos[:] = self._nominal["body_ipos"] + w.com_offset_m
         for geom in (self._floor_geom, *self._sole_geoms):
             m.geom_friction[geom, 0] = w.friction
+        for geom in self._sole_geoms:
+            # Rubber soles with rounded rims: the flat contact ends a radius inside the outline.
+            m.geom_size[geom, 0:2] = self._nominal["geom_size"][geom, 0:2] - w.sole_edge_radius_m
+        self._sole_corners_local = [sole_corners_local(m, g) for g in self._sole_geoms]
         mujoco.mj_setConst(m, self.data)
+
+    def _derate(self) -> None:
+        """Servo gains and torque limits of the robot-like world at the motors' temperatures."""
+        factor = self._heat.derating()
+        self._kp = self._kp_world * factor
+        self.model.actuator_forcerange[:] = self._force_world * factor[:, None]
+        set_servo_stiffness(self.model, self._kp, self._stiffness)
 
     def _robot_readings(self, quat, gyro, accel, fsr_l, fsr_r):
         """IMU and FSR readings with the drawn errors, noise and dropouts of the world."""

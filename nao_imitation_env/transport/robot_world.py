@@ -20,9 +20,29 @@ leg servo stiffness          x0.35 to x1.0 of    the model's leg kp 60 is assume
                              N m/rad, then the   x0.35: the range spans the two. Arms and head use
                              x0.7-1.3 above      21.1 already
 servo lag (kv, damping)      x0.7 to x1.3        assumed, as stiffness
-hot joint                    p = 0.2 per joint;  Aldebaran: HOT starts reducing stiffness,
-                             kp and torque limit VERY_HOT by over 30 %; thresholds unpublished
-                             x0.6 to x0.9
+motor torque-speed line      stall torque to 0   DC motor physics with published figures: the
+                             at the no-load      joint velocity limits are the motors' no-load
+                             speed               speed through the gear (8000 rpm / 201.3 =
+                                                 4.16 rad/s, Aldebaran's V3.3 motor page); the
+                                                 stall torque is the model's force limit. Every
+                                                 servo gets at least that back-EMF damping
+battery voltage              x0.857 to x1.0 on   NAO's 21.6 V Li-ion pack: 25.2 V full (4.2 V a
+                             stall torque and    cell), 21.6 V nominal (3.6 V); a DC motor's
+                             no-load speed       stall torque and no-load speed scale with it
+motor temperature at the     25 to 70 C per      assumed: from a cold robot to one that has
+start                        motor               worked for a while in the session
+motor heating                first order, 60 s,  the winding's copper loss goes with the torque
+                             to 60 K over 25 C   squared; its steady rise at the nominal torque
+                             at the nominal      (0.21 of stall: 12.3 of 59.5 mN m for the leg
+                             torque              motor, 3.4 of 15.1 for the arm motor, Aldebaran's
+                                                 V3.3 motor page) is the winding's limit (assumed
+                                                 85 C); the time constant is assumed
+hot derating                 kp and torque limit Aldebaran: HOT starts reducing stiffness,
+                             x1 at 60 C to x0.7  VERY_HOT by over 30 %; the 60 and 75 C
+                             at 75 C and above   thresholds are assumed (unpublished)
+rubber sole edge radius      2 to 6 mm           assumed (not published; the sole's rubber is
+                                                 rounded at its rim): the contact box is the
+                                                 B-Human rectangle less the radius on each side
 link mass (and inertia)      x0.95 to x1.05      assumed ("a few per cent"): B-Human calibrate
                                                  their V5s' masses because they differ
 link CoM offset              +-3 mm per axis     assumed ("a few mm")
@@ -79,16 +99,15 @@ def check_world(name: str) -> str:
 class RobotWorldRanges:
     """The ranges a :class:`RobotWorld` is drawn from (see the module docstring's table).
 
-    ``(lo, hi)`` pairs are uniform ranges; probabilities are per joint (hot) or per sensor and
-    tick (FSR dropout); noise figures are standard deviations.
+    ``(lo, hi)`` pairs are uniform ranges; probabilities are per sensor and tick (FSR dropout);
+    noise figures are standard deviations.
     """
 
     latency_s: tuple[float, float] = (0.020, 0.040)
     stiffness_scale: tuple[float, float] = (0.7, 1.3)
     leg_stiffness_scale: tuple[float, float] = (21.1 / 60.0, 1.0)
     lag_scale: tuple[float, float] = (0.7, 1.3)
-    hot_probability: float = 0.2
-    hot_scale: tuple[float, float] = (0.6, 0.9)
+    motor_start_c: tuple[float, float] = (25.0, 70.0)
     mass_scale: tuple[float, float] = (0.95, 1.05)
     com_offset_m: float = 0.003
     friction: tuple[float, float] = (0.4, 1.0)
@@ -104,6 +123,8 @@ class RobotWorldRanges:
     fsr_dropout: tuple[float, float] = (0.0, 0.02)
     backlash_rad: tuple[float, float] = (0.0, math.radians(0.5))
     push_force_n: tuple[float, float] = (2.0, 6.0)
+    battery_scale: tuple[float, float] = (21.6 / 25.2, 1.0)
+    sole_edge_radius_m: tuple[float, float] = (0.002, 0.006)
 
 
 @dataclass(frozen=True)
@@ -112,10 +133,11 @@ class RobotWorld:
 
     Attributes:
         latency_s: delay from :meth:`send` to the servos taking the command, s.
-        stiffness_scale: (nu,) factor on each actuator's kp (hot joints included).
+        stiffness_scale: (nu,) factor on each actuator's kp (before the hot derating).
         lag_scale: (nu,) factor on each actuator's kv and its joint's damping.
-        torque_scale: (nu,) factor on each actuator's force range (hot joints < 1).
-        hot: (nu,) which actuators are hot.
+        torque_scale: (nu,) factor on each actuator's force range (the battery; before the hot
+            derating).
+        motor_start_c: (nu,) each servo motor's temperature at the start, deg C.
         mass_scale: (nbody,) factor on each body's mass and inertia (world body 1).
         com_offset_m: (nbody, 3) offset of each body's CoM in its frame, m (world body 0).
         friction: sliding friction coefficient of the floor against the soles.
@@ -127,13 +149,16 @@ class RobotWorld:
         backlash_rad: (nu,) play width in each actuator's target, rad.
         push_force_n: magnitude of the pushes on the torso, N.
         gyro_noise_rad_s, accel_noise_m_s2, fsr_noise_n: per-tick noise (standard deviations).
+        battery_scale: supply voltage over the full pack's (scales stall torques and no-load
+            speeds, so every servo's force range).
+        sole_edge_radius_m: the rubber soles' edge radius (contact box inset on each side), m.
     """
 
     latency_s: float
     stiffness_scale: np.ndarray
     lag_scale: np.ndarray
     torque_scale: np.ndarray
-    hot: np.ndarray
+    motor_start_c: np.ndarray
     mass_scale: np.ndarray
     com_offset_m: np.ndarray
     friction: float
@@ -149,6 +174,8 @@ class RobotWorld:
     gyro_noise_rad_s: float
     accel_noise_m_s2: float
     fsr_noise_n: float
+    battery_scale: float = 1.0
+    sole_edge_radius_m: float = 0.0
 
     @classmethod
     def draw(
@@ -175,33 +202,46 @@ class RobotWorld:
         if leg is not None:
             stiffness = np.where(leg, stiffness * legs, stiffness)
         lag = uni(r.lag_scale, n_actuators)
-        hot = rng.random(n_actuators) < r.hot_probability
-        hot_scale = np.where(hot, uni(r.hot_scale, n_actuators), 1.0)
+        motor_start = uni(r.motor_start_c, n_actuators)
         mass = uni(r.mass_scale, n_bodies)
         mass[0] = 1.0
         com = sym(r.com_offset_m, (n_bodies, 3))
         com[0] = 0.0
+        friction = float(uni(r.friction))
+        imu_tilt = sym(r.imu_tilt_bias_rad, 2)
+        gyro_scale = 1.0 + sym(r.gyro_scale, 3)
+        gyro_bias = sym(r.gyro_bias_rad_s, 3)
+        accel_scale = 1.0 + sym(r.accel_scale, 3)
+        fsr_gain = uni(r.fsr_gain, 8)
+        fsr_offset = sym(r.fsr_offset_n, 8)
+        fsr_dropout = float(uni(r.fsr_dropout))
+        backlash = uni(r.backlash_rad, n_actuators)
+        push = float(uni(r.push_force_n))
+        # Drawn after the older effects, so those keep their values for a seed.
+        battery = float(uni(r.battery_scale))
         return cls(
             latency_s=latency,
-            stiffness_scale=stiffness * hot_scale,
+            stiffness_scale=stiffness,
             lag_scale=lag,
-            torque_scale=hot_scale,
-            hot=hot,
+            torque_scale=np.full(n_actuators, battery),
+            motor_start_c=motor_start,
             mass_scale=mass,
             com_offset_m=com,
-            friction=float(uni(r.friction)),
-            imu_tilt_bias_rad=sym(r.imu_tilt_bias_rad, 2),
-            gyro_scale=1.0 + sym(r.gyro_scale, 3),
-            gyro_bias_rad_s=sym(r.gyro_bias_rad_s, 3),
-            accel_scale=1.0 + sym(r.accel_scale, 3),
-            fsr_gain=uni(r.fsr_gain, 8),
-            fsr_offset_n=sym(r.fsr_offset_n, 8),
-            fsr_dropout=float(uni(r.fsr_dropout)),
-            backlash_rad=uni(r.backlash_rad, n_actuators),
-            push_force_n=float(uni(r.push_force_n)),
+            friction=friction,
+            imu_tilt_bias_rad=imu_tilt,
+            gyro_scale=gyro_scale,
+            gyro_bias_rad_s=gyro_bias,
+            accel_scale=accel_scale,
+            fsr_gain=fsr_gain,
+            fsr_offset_n=fsr_offset,
+            fsr_dropout=fsr_dropout,
+            backlash_rad=backlash,
+            push_force_n=push,
             gyro_noise_rad_s=r.gyro_noise_rad_s,
             accel_noise_m_s2=r.accel_noise_m_s2,
             fsr_noise_n=r.fsr_noise_n,
+            battery_scale=battery,
+            sole_edge_radius_m=float(uni(r.sole_edge_radius_m)),
         )
 
     def tilt_quat_wxyz(self) -> np.ndarray:
@@ -220,10 +260,12 @@ class RobotWorld:
                 round(float(self.stiffness_scale.min()), 3),
                 round(float(self.stiffness_scale.max()), 3),
             ],
-            "hot_joints": int(self.hot.sum()),
+            "hot_joints": int((self.motor_start_c > MotorHeat.HOT_C).sum()),
             "friction": round(self.friction, 3),
             "fsr_dropout": round(self.fsr_dropout, 4),
             "push_force_n": round(self.push_force_n, 2),
+            "battery_scale": round(self.battery_scale, 3),
+            "sole_edge_radius_mm": round(1000.0 * self.sole_edge_radius_m, 2),
         }
 
 
@@ -232,3 +274,44 @@ def play(previous_rad: np.ndarray, target_rad: np.ndarray, width_rad: np.ndarray
     ``width`` centred on it, then trails the input by half the width."""
     half = 0.5 * width_rad
     return np.clip(previous_rad, target_rad - half, target_rad + half)
+
+
+class MotorHeat:
+    """The servo motors' winding temperatures and the firmware's derating of hot joints.
+
+    Each motor heats with its copper loss, which goes with the torque squared, and cools to the
+    ambient air (first order)::
+
+        dT/dt = (RISE_K * (tau / tau_nominal)^2 - (T - AMBIENT_C)) / TIME_CONSTANT_S
+
+    ``tau_nominal`` is NOMINAL_OVER_STALL of the stall torque. A joint above HOT_C loses
+    stiffness and torque linearly down to VERY_HOT_SCALE at VERY_HOT_C and above.
+
+    Args:
+        start_c: (nu,) temperatures at the start, deg C (copied).
+        stall_torque_nm: (nu,) each servo's stall torque (force limit), N m.
+    """
+
+    AMBIENT_C = 25.0
+    RISE_K = 60.0
+    TIME_CONSTANT_S = 60.0
+    NOMINAL_OVER_STALL = 0.21
+    HOT_C = 60.0
+    VERY_HOT_C = 75.0
+    VERY_HOT_SCALE = 0.7
+
+    def __init__(self, start_c: np.ndarray, stall_torque_nm: np.ndarray) -> None:
+        self.temperature_c = np.array(start_c, dtype=float)
+        self._inv_nominal_nm = 1.0 / (self.NOMINAL_OVER_STALL * np.asarray(stall_torque_nm))
+
+    def step(self, torque_nm: np.ndarray, dt_s: float) -> None:
+        """Advance the temperatures by ``dt_s`` under the motors' torques (nu,), N m (explicit
+        Euler: the time constant is thousands of control periods)."""
+        load = np.square(torque_nm * self._inv_nominal_nm)
+        rise = self.RISE_K * load - (self.temperature_c - self.AMBIENT_C)
+        self.temperature_c += (dt_s / self.TIME_CONSTANT_S) * rise
+
+    def derating(self) -> np.ndarray:
+        """(nu,) factor on each servo's stiffness and torque limit at its temperature."""
+        hot = (self.temperature_c - self.HOT_C) / (self.VERY_HOT_C - self.HOT_C)
+        return 1.0 - (1.0 - self.VERY_HOT_SCALE) * np.clip(hot, 0.0, 1.0)
