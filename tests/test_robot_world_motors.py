@@ -28,6 +28,10 @@ NEUTRAL = RobotWorldRanges(
     backlash_rad=(0.0, 0.0),
     push_force_n=(0.0, 0.0),
     battery_scale=(1.0, 1.0),
+    sole_front_m=(0.114, 0.114),  # B-Human's outline, the model's
+    sole_back_m=(0.048, 0.048),
+    sole_inner_m=(0.038, 0.038),
+    sole_outer_m=(0.048, 0.048),
     sole_edge_radius_m=(0.0, 0.0),
 )
 
@@ -160,6 +164,32 @@ def test_rounded_sole_rims_move_the_contact_and_the_support_polygon_inward(nao):
     assert robot_cop < nominal_cop - 0.6 * radius
 
 
+def test_a_drawn_sole_outline_moves_the_contact_box_and_the_fsrs_still_weigh_the_robot(nao):
+    exact = dict(fsr_gain=(1.0, 1.0), fsr_offset_n=0.0, fsr_noise_n=0.0, fsr_dropout=(0.0, 0.0))
+    webots = replace(
+        NEUTRAL,
+        sole_front_m=(0.0935, 0.0935),
+        sole_back_m=(0.0535, 0.0535),
+        sole_inner_m=(0.0375, 0.0375),
+        sole_outer_m=(0.0515, 0.0515),
+        **exact,
+    )
+    sim = MujocoTransport(nao, seed=0, world=webots)
+    hold(sim, nao.stand_joints_rad(), 25)
+    left, right = sim._sole_geoms
+    np.testing.assert_allclose(sim.model.geom_size[left, 0:2], [0.0735, 0.0445])
+    np.testing.assert_allclose(sim.model.geom_pos[left, 0:2], [0.02, 0.007])
+    np.testing.assert_allclose(sim.model.geom_pos[right, 0:2], [0.02, -0.007])
+    truth = sim.ground_truth()
+    # The toe is 20.5 mm shorter than B-Human's: the support polygon is too.
+    length = np.linalg.norm(truth.sole_corners_world_m[0, 1] - truth.sole_corners_world_m[0, 0])
+    assert length == pytest.approx(0.147, abs=1e-4)
+    state = sim.read_state()
+    measured = np.array([state.fsr_left_n.sum(), state.fsr_right_n.sum()])
+    np.testing.assert_allclose(measured, truth.foot_force_n, rtol=1e-6)
+    assert truth.foot_force_n.sum() > 45.0
+
+
 def test_new_effects_are_drawn_per_seed_and_recorded(nao):
     a = MujocoTransport(nao, seed=9, world=RobotWorldRanges()).world
     b = MujocoTransport(nao, seed=9, world=RobotWorldRanges()).world
@@ -168,6 +198,7 @@ def test_new_effects_are_drawn_per_seed_and_recorded(nao):
     np.testing.assert_array_equal(a.motor_start_c, b.motor_start_c)
     assert a.battery_scale != c.battery_scale
     assert 0.002 <= a.sole_edge_radius_m <= 0.006
+    assert 0.0935 <= a.sole_edges_m[0] <= 0.114 and 0.048 <= a.sole_edges_m[1] <= 0.054
     assert np.all((25.0 <= a.motor_start_c) & (a.motor_start_c <= 70.0))
     summary = a.summary()
-    assert {"battery_scale", "sole_edge_radius_mm", "hot_joints"} <= set(summary)
+    assert {"battery_scale", "sole_edges_mm", "sole_edge_radius_mm", "hot_joints"} <= set(summary)

@@ -51,6 +51,14 @@ VARIANTS: dict[str, RobotWorldRanges] = {
     "IMU tilt bias 3 deg": dataclasses.replace(BASE, imu_tilt_bias_rad=math.radians(3.0)),
     "sole edge radius 8-12 mm": dataclasses.replace(BASE, sole_edge_radius_m=(0.008, 0.012)),
     "battery x0.6-0.7": dataclasses.replace(BASE, battery_scale=(0.6, 0.7)),
+    "motors start 65-80 C": dataclasses.replace(BASE, motor_start_c=(65.0, 80.0)),
+    "shortest sole (Webots)": dataclasses.replace(
+        BASE,
+        sole_front_m=(0.0935, 0.0935),
+        sole_back_m=(0.0535, 0.0535),
+        sole_inner_m=(0.0375, 0.0375),
+        sole_outer_m=(0.0515, 0.0515),
+    ),
     "all of the above at once": dataclasses.replace(
         BASE,
         latency_s=(0.06, 0.08),
@@ -62,6 +70,7 @@ VARIANTS: dict[str, RobotWorldRanges] = {
         imu_tilt_bias_rad=math.radians(3.0),
         sole_edge_radius_m=(0.008, 0.012),
         battery_scale=(0.6, 0.7),
+        motor_start_c=(65.0, 80.0),
     ),
 }
 

@@ -17,8 +17,8 @@ def add_episode_options(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--world", default="nominal", choices=("nominal", "robot"),
-        help="nominal: the model exactly; robot: latency, servo, mass, friction and sensor "
-        "errors drawn per seed (see transport/robot_world.py)",
+        help="nominal: the model exactly; robot: latency, servo, motor, sole, mass, friction and "
+        "sensor errors drawn per seed (see transport/robot_world.py)",
     )  # fmt: skip
     parser.add_argument(
         "--policy", default="none", help="'none', a policy.npz (or its folder) or an SB3 model.zip"

@@ -101,8 +101,9 @@ offscreen; set ``MUJOCO_GL=egl`` or ``osmesa`` without a display), 480 x 640 x 3
 ## Worlds
 ``world="nominal"`` (default) simulates the model exactly; ``world="robot"`` the robot-like
 world of :mod:`nao_imitation_env.transport.robot_world` (command latency, servo gains and lag,
-hot joints, masses and CoMs, floor friction, IMU and FSR errors, backlash, pushes), drawn from
-the episode's simulator seed. ``info["world"]`` names it.
+the motors' torque-speed lines, battery and heating, sole outlines and rims, masses and CoMs,
+floor friction, IMU and FSR errors, backlash, pushes), drawn from the episode's simulator seed.
+``info["world"]`` names it.
 
 ## Arguments
 ``gymnasium.make("NaoImitation-v0", takes=None, speed_range=(1.0, 2.0), episode_config=None,

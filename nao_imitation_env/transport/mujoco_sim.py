@@ -278,6 +278,9 @@ class MujocoTransport:
                 "body_ipos",
                 "geom_friction",
                 "geom_size",
+                "geom_pos",
+                "site_size",
+                "site_pos",
             )
         }
         self._kp = self.model.actuator_gainprm[:, 0].copy()
@@ -318,6 +321,11 @@ class MujocoTransport:
         self._sole_geoms = [_id(m, obj.mjOBJ_GEOM, SOLE_GEOMS[s]) for s in ("left", "right")]
         # The sole boxes' bottom corners in their geom frames (the robot-like world redraws them).
         self._sole_corners_local = [sole_corners_local(m, g) for g in self._sole_geoms]
+        # The FSRs' zone sites per foot (left, right), each covering one quadrant of its sole.
+        self._fsr_zones = [
+            [_id(m, obj.mjOBJ_SITE, f"{side}Fsr{q}_zone") for q in ("FL", "FR", "RL", "RR")]
+            for side in ("L", "R")
+        ]
         self._qpos_idx = np.asarray(self.nao.mj_qpos_idx)
         self._qvel_idx = np.asarray(self.nao.mj_qvel_idx)
         self._ctrl_idx = np.asarray(self.nao.ctrl_joint_idx)
@@ -610,11 +618,29 @@ class MujocoTransport:
         m.body_ipos[:] = self._nominal["body_ipos"] + w.com_offset_m
         for geom in (self._floor_geom, *self._sole_geoms):
             m.geom_friction[geom, 0] = w.friction
-        for geom in self._sole_geoms:
-            # Rubber soles with rounded rims: the flat contact ends a radius inside the outline.
-            m.geom_size[geom, 0:2] = self._nominal["geom_size"][geom, 0:2] - w.sole_edge_radius_m
+        self._apply_soles(w)
         self._sole_corners_local = [sole_corners_local(m, g) for g in self._sole_geoms]
         mujoco.mj_setConst(m, self.data)
+
+    def _apply_soles(self, w: RobotWorld) -> None:
+        """The drawn sole outline, less the rubber rim's radius, as each foot's contact box (in
+        its ankle frame), and the FSR zones resized to the box's quadrants."""
+        m, nominal = self.model, self._nominal
+        front, back, inner, outer = w.sole_edges_m
+        half = np.array([0.5 * (front + back), 0.5 * (inner + outer)]) - w.sole_edge_radius_m
+        for k, geom in enumerate(self._sole_geoms):
+            left = k == 0
+            centre = np.array([0.5 * (front - back), 0.5 * (outer - inner) * (1 if left else -1)])
+            m.geom_size[geom, 0:2] = half
+            m.geom_pos[geom, 0:2] = centre
+            # Each zone reaches from the box centre to 2 mm past the box edge, on its quadrant's
+            # side of the centre (as the model's zones do for the nominal box).
+            zone_half = 0.5 * (half + 0.002)
+            nominal_centre = nominal["geom_pos"][geom, 0:2]
+            for site in self._fsr_zones[k]:
+                side = np.sign(nominal["site_pos"][site, 0:2] - nominal_centre)
+                m.site_size[site, 0:2] = zone_half
+                m.site_pos[site, 0:2] = centre + side * zone_half
 
     def _derate(self) -> None:
         """Servo gains and torque limits of the robot-like world at the motors' temperatures."""

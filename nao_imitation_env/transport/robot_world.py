@@ -40,9 +40,14 @@ motor heating                first order, 60 s,  the winding's copper loss goes 
 hot derating                 kp and torque limit Aldebaran: HOT starts reducing stiffness,
                              x1 at 60 C to x0.7  VERY_HOT by over 30 %; the 60 and 75 C
                              at 75 C and above   thresholds are assumed (unpublished)
+sole outline (ankle frame)   front 93.5 to 114,  the published outlines disagree (reference/
+                             back 48 to 54,      nao_v5_h25.json foot_sole: B-Human 114/48/38/48,
+                             inner 37.5 to 44,   Nao Devils 104/54/44/44, Webots 93.5/53.5/37.5/
+                             outer 44 to 51.5 mm 51.5); each edge is drawn between them, the
+                                                 controller keeps B-Human's
 rubber sole edge radius      2 to 6 mm           assumed (not published; the sole's rubber is
                                                  rounded at its rim): the contact box is the
-                                                 B-Human rectangle less the radius on each side
+                                                 outline less the radius on each side
 link mass (and inertia)      x0.95 to x1.05      assumed ("a few per cent"): B-Human calibrate
                                                  their V5s' masses because they differ
 link CoM offset              +-3 mm per axis     assumed ("a few mm")
@@ -66,6 +71,15 @@ pushes                       2 to 6 N on the     assumed (cables, a hand, a bump
                              torso, 0.1 s, every the robot's weight
                              2 to 4 s
 ===========================  ==================  ==================================================
+
+Not modelled: the rubber's compression (a sole a few mm thick of a few MPa tilts well under a
+milliradian under NAO's weight; MuJoCo's default contact is already softer), and elastic gears
+as a spring between rotor and joint (a joint per gear; with the rotor's inertia moved off the
+joint, the foot's own inertia is too small for an explicit spring at the 2 ms step). Their
+static effect, a softer joint, is in the leg stiffness range, whose low end is the gain HULKs
+identified on a real robot.
+
+The motors heat with the torque of each tick's last physics step (:class:`MotorHeat`).
 
 Everything is deterministic under the seed: the drawn parameters come from one generator, the
 per-tick noise and dropouts from another, both derived from the transport's seed.
@@ -124,6 +138,10 @@ class RobotWorldRanges:
     backlash_rad: tuple[float, float] = (0.0, math.radians(0.5))
     push_force_n: tuple[float, float] = (2.0, 6.0)
     battery_scale: tuple[float, float] = (21.6 / 25.2, 1.0)
+    sole_front_m: tuple[float, float] = (0.0935, 0.114)
+    sole_back_m: tuple[float, float] = (0.048, 0.054)
+    sole_inner_m: tuple[float, float] = (0.0375, 0.044)
+    sole_outer_m: tuple[float, float] = (0.044, 0.0515)
     sole_edge_radius_m: tuple[float, float] = (0.002, 0.006)
 
 
@@ -151,6 +169,7 @@ class RobotWorld:
         gyro_noise_rad_s, accel_noise_m_s2, fsr_noise_n: per-tick noise (standard deviations).
         battery_scale: supply voltage over the full pack's (scales stall torques and no-load
             speeds, so every servo's force range).
+        sole_edges_m: (4,) the soles' outline from the ankle: front, back, inner, outer, m.
         sole_edge_radius_m: the rubber soles' edge radius (contact box inset on each side), m.
     """
 
@@ -175,6 +194,7 @@ class RobotWorld:
     accel_noise_m_s2: float
     fsr_noise_n: float
     battery_scale: float = 1.0
+    sole_edges_m: np.ndarray | None = None
     sole_edge_radius_m: float = 0.0
 
     @classmethod
@@ -241,6 +261,9 @@ class RobotWorld:
             accel_noise_m_s2=r.accel_noise_m_s2,
             fsr_noise_n=r.fsr_noise_n,
             battery_scale=battery,
+            sole_edges_m=np.array(
+                [uni(b) for b in (r.sole_front_m, r.sole_back_m, r.sole_inner_m, r.sole_outer_m)]
+            ),
             sole_edge_radius_m=float(uni(r.sole_edge_radius_m)),
         )
 
@@ -265,6 +288,7 @@ class RobotWorld:
             "fsr_dropout": round(self.fsr_dropout, 4),
             "push_force_n": round(self.push_force_n, 2),
             "battery_scale": round(self.battery_scale, 3),
+            "sole_edges_mm": [round(1000.0 * float(v), 1) for v in self.sole_edges_m],
             "sole_edge_radius_mm": round(1000.0 * self.sole_edge_radius_m, 2),
         }
 
