@@ -25,6 +25,7 @@ NEUTRAL = RobotWorldRanges(
     mass_scale=(1.0, 1.0),
     com_offset_m=0.0,
     friction=(1.0, 1.0),
+    floor_timeconst_s=(0.02, 0.02),
     backlash_rad=(0.0, 0.0),
     push_force_n=(0.0, 0.0),
     battery_scale=(1.0, 1.0),
@@ -190,6 +191,24 @@ def test_a_drawn_sole_outline_moves_the_contact_box_and_the_fsrs_still_weigh_the
     assert truth.foot_force_n.sum() > 45.0
 
 
+def test_on_a_carpet_the_standing_robot_sinks_deeper(nao):
+    def sink_mm(timeconst_s):
+        sim = MujocoTransport(
+            nao, seed=0, world=replace(NEUTRAL, floor_timeconst_s=(timeconst_s,) * 2)
+        )
+        hold(sim, nao.stand_joints_rad(), 40)
+        sim.ground_truth()  # contacts of this tick
+        floor = sim._floor_geom
+        assert sim.model.geom_solref[floor, 0] == timeconst_s
+        return -1000.0 * float(np.min(sim.data.contact.dist))
+
+    hard, carpet = sink_mm(0.02), sink_mm(0.06)
+    assert hard < 0.5 and carpet > 3.0 * hard, (hard, carpet)
+    nominal = MujocoTransport(nao, seed=0)
+    np.testing.assert_array_equal(nominal.model.geom_solref, nao.mj_model.geom_solref)
+    np.testing.assert_array_equal(nominal.model.geom_priority, nao.mj_model.geom_priority)
+
+
 def test_new_effects_are_drawn_per_seed_and_recorded(nao):
     a = MujocoTransport(nao, seed=9, world=RobotWorldRanges()).world
     b = MujocoTransport(nao, seed=9, world=RobotWorldRanges()).world
@@ -201,4 +220,6 @@ def test_new_effects_are_drawn_per_seed_and_recorded(nao):
     assert 0.0935 <= a.sole_edges_m[0] <= 0.114 and 0.048 <= a.sole_edges_m[1] <= 0.054
     assert np.all((25.0 <= a.motor_start_c) & (a.motor_start_c <= 70.0))
     summary = a.summary()
-    assert {"battery_scale", "sole_edges_mm", "sole_edge_radius_mm", "hot_joints"} <= set(summary)
+    assert 0.02 <= a.floor_timeconst_s <= 0.06 and a.floor_timeconst_s != c.floor_timeconst_s
+    keys = {"battery_scale", "sole_edges_mm", "sole_edge_radius_mm", "floor_timeconst_ms"}
+    assert keys | {"hot_joints"} <= set(summary)

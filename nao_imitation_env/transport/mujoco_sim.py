@@ -20,8 +20,8 @@ with the same seed are identical and runs with different seeds differ.
 nominal world) makes the simulated NAO robot-like: every reset draws a
 :class:`~nao_imitation_env.transport.robot_world.RobotWorld` from its own stream of the seed
 (the start offsets and push times stay those of the nominal world) and applies it: servo gains,
-damping, the motors' torque-speed lines and torque limits, link masses and CoMs, floor friction,
-the rubber soles' contact boxes edited in this transport's MuJoCo model; the
+damping, the motors' torque-speed lines and torque limits, link masses and CoMs, floor friction
+and softness, the rubber soles' contact boxes edited in this transport's MuJoCo model; the
 motors heating tick by tick and the hot ones derated; commands reaching the servos
 ``latency_s`` later (to the physics step) through the backlash play; IMU and FSR readings with
 their errors, noise and dropouts; pushes of the drawn force.
@@ -279,6 +279,8 @@ class MujocoTransport:
                 "geom_friction",
                 "geom_size",
                 "geom_pos",
+                "geom_solref",
+                "geom_priority",
                 "site_size",
                 "site_pos",
             )
@@ -618,6 +620,9 @@ class MujocoTransport:
         m.body_ipos[:] = self._nominal["body_ipos"] + w.com_offset_m
         for geom in (self._floor_geom, *self._sole_geoms):
             m.geom_friction[geom, 0] = w.friction
+        # The floor's softness; its priority makes its contact parameters every floor contact's.
+        m.geom_solref[self._floor_geom] = (w.floor_timeconst_s, 1.0)
+        m.geom_priority[self._floor_geom] = 1
         self._apply_soles(w)
         self._sole_corners_local = [sole_corners_local(m, g) for g in self._sole_geoms]
         mujoco.mj_setConst(m, self.data)

@@ -53,6 +53,10 @@ link mass (and inertia)      x0.95 to x1.05      assumed ("a few per cent"): B-H
 link CoM offset              +-3 mm per axis     assumed ("a few mm")
 floor friction               0.4 to 1.0          not published; 0.7 to 1.0 suggested for carpet,
                                                  assumed down to 0.4 for a hard, smooth floor
+floor softness (contact      0.02 to 0.06 s      assumed: a hard floor (MuJoCo's default contact:
+time constant)                                   the standing soles' corners sink 0.1 to 0.4 mm)
+                                                 to a carpet (about four times deeper); no
+                                                 measured pile compression under a NAO was found
 IMU attitude bias            +-1 deg roll/pitch  the attitude integrates the gyro and drifts;
                                                  size assumed
 gyro scale, bias, noise      +-5 %, +-0.5 deg/s, V3/V4 spec: gyro about 5 %; bias and noise
@@ -125,6 +129,7 @@ class RobotWorldRanges:
     mass_scale: tuple[float, float] = (0.95, 1.05)
     com_offset_m: float = 0.003
     friction: tuple[float, float] = (0.4, 1.0)
+    floor_timeconst_s: tuple[float, float] = (0.02, 0.06)
     imu_tilt_bias_rad: float = math.radians(1.0)
     gyro_scale: float = 0.05
     gyro_bias_rad_s: float = math.radians(0.5)
@@ -171,6 +176,7 @@ class RobotWorld:
             speeds, so every servo's force range).
         sole_edges_m: (4,) the soles' outline from the ankle: front, back, inner, outer, m.
         sole_edge_radius_m: the rubber soles' edge radius (contact box inset on each side), m.
+        floor_timeconst_s: the floor's contact time constant (MuJoCo solref), s.
     """
 
     latency_s: float
@@ -196,6 +202,7 @@ class RobotWorld:
     battery_scale: float = 1.0
     sole_edges_m: np.ndarray | None = None
     sole_edge_radius_m: float = 0.0
+    floor_timeconst_s: float = 0.02
 
     @classmethod
     def draw(
@@ -265,6 +272,7 @@ class RobotWorld:
                 [uni(b) for b in (r.sole_front_m, r.sole_back_m, r.sole_inner_m, r.sole_outer_m)]
             ),
             sole_edge_radius_m=float(uni(r.sole_edge_radius_m)),
+            floor_timeconst_s=float(uni(r.floor_timeconst_s)),
         )
 
     def tilt_quat_wxyz(self) -> np.ndarray:
@@ -290,6 +298,7 @@ class RobotWorld:
             "battery_scale": round(self.battery_scale, 3),
             "sole_edges_mm": [round(1000.0 * float(v), 1) for v in self.sole_edges_m],
             "sole_edge_radius_mm": round(1000.0 * self.sole_edge_radius_m, 2),
+            "floor_timeconst_ms": round(1000.0 * self.floor_timeconst_s, 1),
         }
 
 
