@@ -72,6 +72,20 @@ def test_the_nominal_world_is_the_model_and_the_start_offsets_are_shared(nao):
     # The robot world draws from its own stream: the start pose is the nominal one.
     np.testing.assert_array_equal(nominal.data.qpos[7:], robot.data.qpos[7:])
     np.testing.assert_array_equal(nominal.model.body_mass, nao.mj_model.body_mass)
+    # Ticking the nominal world edits none of the parameters the robot world draws, and a robot
+    # world ticking beside it leaves the loaded model (the controller's) alone.
+    trajectory(nao, 3, ticks=20)
+    fresh = NaoModel.load().mj_model
+    for _ in range(20):
+        nominal.send(JointCommand(nominal.time_s, nao.stand_joints_rad()))
+        nominal.wait_next_tick()
+    for name in (
+        "actuator_gainprm", "actuator_biasprm", "actuator_forcerange", "dof_damping",
+        "body_mass", "body_inertia", "body_ipos", "geom_friction", "geom_size", "geom_pos",
+        "geom_solref", "geom_priority", "site_size", "site_pos",
+    ):  # fmt: skip
+        np.testing.assert_array_equal(getattr(nominal.model, name), getattr(fresh, name))
+        np.testing.assert_array_equal(getattr(nao.mj_model, name), getattr(fresh, name))
 
 
 @pytest.mark.parametrize("latency_s", [0.02, 0.04])
