@@ -603,7 +603,7 @@ class MujocoTransport:
         stall_nm = self._nominal["actuator_forcerange"][:, 1]
         self._heat = MotorHeat(w.motor_start_c, stall_nm)
         self._kp_world = self._nominal["actuator_gainprm"][:, 0] * w.stiffness_scale
-        self._force_world = self._nominal["actuator_forcerange"] * w.torque_scale[:, None]
+        self._force_world = self._nominal["actuator_forcerange"] * w.battery_scale
         self._derate()
         dofs = m.jnt_dofadr[m.actuator_trnid[:, 0]]
         # The motor's torque-speed line: the joint carries at least the back-EMF damping b and

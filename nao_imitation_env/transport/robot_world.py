@@ -158,8 +158,6 @@ class RobotWorld:
         latency_s: delay from :meth:`send` to the servos taking the command, s.
         stiffness_scale: (nu,) factor on each actuator's kp (before the hot derating).
         lag_scale: (nu,) factor on each actuator's kv and its joint's damping.
-        torque_scale: (nu,) factor on each actuator's force range (the battery; before the hot
-            derating).
         motor_start_c: (nu,) each servo motor's temperature at the start, deg C.
         mass_scale: (nbody,) factor on each body's mass and inertia (world body 1).
         com_offset_m: (nbody, 3) offset of each body's CoM in its frame, m (world body 0).
@@ -173,7 +171,7 @@ class RobotWorld:
         push_force_n: magnitude of the pushes on the torso, N.
         gyro_noise_rad_s, accel_noise_m_s2, fsr_noise_n: per-tick noise (standard deviations).
         battery_scale: supply voltage over the full pack's (scales stall torques and no-load
-            speeds, so every servo's force range).
+            speeds: every servo's force range, before the hot derating).
         sole_edges_m: (4,) the soles' outline from the ankle: front, back, inner, outer, m.
         sole_edge_radius_m: the rubber soles' edge radius (contact box inset on each side), m.
         floor_timeconst_s: the floor's contact time constant (MuJoCo solref), s.
@@ -182,7 +180,6 @@ class RobotWorld:
     latency_s: float
     stiffness_scale: np.ndarray
     lag_scale: np.ndarray
-    torque_scale: np.ndarray
     motor_start_c: np.ndarray
     mass_scale: np.ndarray
     com_offset_m: np.ndarray
@@ -199,10 +196,10 @@ class RobotWorld:
     gyro_noise_rad_s: float
     accel_noise_m_s2: float
     fsr_noise_n: float
-    battery_scale: float = 1.0
-    sole_edges_m: np.ndarray | None = None
-    sole_edge_radius_m: float = 0.0
-    floor_timeconst_s: float = 0.02
+    battery_scale: float
+    sole_edges_m: np.ndarray
+    sole_edge_radius_m: float
+    floor_timeconst_s: float
 
     @classmethod
     def draw(
@@ -234,40 +231,27 @@ class RobotWorld:
         mass[0] = 1.0
         com = sym(r.com_offset_m, (n_bodies, 3))
         com[0] = 0.0
-        friction = float(uni(r.friction))
-        imu_tilt = sym(r.imu_tilt_bias_rad, 2)
-        gyro_scale = 1.0 + sym(r.gyro_scale, 3)
-        gyro_bias = sym(r.gyro_bias_rad_s, 3)
-        accel_scale = 1.0 + sym(r.accel_scale, 3)
-        fsr_gain = uni(r.fsr_gain, 8)
-        fsr_offset = sym(r.fsr_offset_n, 8)
-        fsr_dropout = float(uni(r.fsr_dropout))
-        backlash = uni(r.backlash_rad, n_actuators)
-        push = float(uni(r.push_force_n))
-        # Drawn after the older effects, so those keep their values for a seed.
-        battery = float(uni(r.battery_scale))
         return cls(
             latency_s=latency,
             stiffness_scale=stiffness,
             lag_scale=lag,
-            torque_scale=np.full(n_actuators, battery),
             motor_start_c=motor_start,
             mass_scale=mass,
             com_offset_m=com,
-            friction=friction,
-            imu_tilt_bias_rad=imu_tilt,
-            gyro_scale=gyro_scale,
-            gyro_bias_rad_s=gyro_bias,
-            accel_scale=accel_scale,
-            fsr_gain=fsr_gain,
-            fsr_offset_n=fsr_offset,
-            fsr_dropout=fsr_dropout,
-            backlash_rad=backlash,
-            push_force_n=push,
+            friction=float(uni(r.friction)),
+            imu_tilt_bias_rad=sym(r.imu_tilt_bias_rad, 2),
+            gyro_scale=1.0 + sym(r.gyro_scale, 3),
+            gyro_bias_rad_s=sym(r.gyro_bias_rad_s, 3),
+            accel_scale=1.0 + sym(r.accel_scale, 3),
+            fsr_gain=uni(r.fsr_gain, 8),
+            fsr_offset_n=sym(r.fsr_offset_n, 8),
+            fsr_dropout=float(uni(r.fsr_dropout)),
+            backlash_rad=uni(r.backlash_rad, n_actuators),
+            push_force_n=float(uni(r.push_force_n)),
             gyro_noise_rad_s=r.gyro_noise_rad_s,
             accel_noise_m_s2=r.accel_noise_m_s2,
             fsr_noise_n=r.fsr_noise_n,
-            battery_scale=battery,
+            battery_scale=float(uni(r.battery_scale)),
             sole_edges_m=np.array(
                 [uni(b) for b in (r.sole_front_m, r.sole_back_m, r.sole_inner_m, r.sole_outer_m)]
             ),
