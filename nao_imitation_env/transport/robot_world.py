@@ -26,9 +26,11 @@ motor torque-speed line      stall torque to 0   DC motor physics with published
                                                  4.16 rad/s, Aldebaran's V3.3 motor page); the
                                                  stall torque is the model's force limit. Every
                                                  servo gets at least that back-EMF damping
-battery voltage              x0.857 to x1.0 on   NAO's 21.6 V Li-ion pack: 25.2 V full (4.2 V a
-                             stall torque and    cell), 21.6 V nominal (3.6 V); a DC motor's
-                             no-load speed       stall torque and no-load speed scale with it
+battery voltage              x0.857 to x1.0 on   NAO's pack: six Li-ion cells in series (a pack
+                             stall torque and    opened for repair: six 18650 cells), 25.2 V full
+                             no-load speed       (4.2 V a cell) to 21.6 V nominal (3.6 V); a DC
+                                                 motor's stall torque and no-load speed scale
+                                                 with it
 motor temperature at the     25 to 70 C per      assumed: from a cold robot to one that has
 start                        motor               worked for a while in the session
 motor heating                first order, 60 s,  the winding's copper loss goes with the torque
