@@ -1,6 +1,6 @@
-"""The robot-like world's motors and soles: torque-speed lines, the battery, heating and the
-hot derating, rounded sole rims; each there, deterministic under the seed, and absent from the
-nominal world."""
+"""The robot-like world's motors, soles and floor: torque-speed lines, the battery, heating and
+the hot derating, the sole outline and its rounded rims, the carpet; each there, deterministic
+under the seed, and absent from the nominal world."""
 
 from __future__ import annotations
 
@@ -71,7 +71,7 @@ def test_a_saturated_leg_servo_turns_no_faster_than_its_no_load_speed(nao, joint
     assert robot > 0.6 * v_max  # saturated, not stalled
     # A flat battery lowers the no-load speed with the voltage.
     flat = peak_speed(nao, replace(NEUTRAL, battery_scale=(0.86, 0.86)), joint, step_rad)
-    assert flat <= 1.02 * 0.86 * v_max
+    assert flat <= 1.02 * 0.86 * v_max and flat < robot
 
 
 def test_below_saturation_the_servo_damping_is_the_models(nao):
