@@ -125,6 +125,19 @@ def test_the_swing_is_held_at_the_edge_and_put_down_beyond_it():
     assert not any(ticks[:-1]) and ticks[-1]
 
 
+def test_the_swing_slows_and_holds_as_the_measured_cop_nears_the_sole_edge():
+    cfg = FeasibilityConfig()
+    guard = SwingGuard(cfg, DT)
+    free, stop = cfg.cop_free_margin_m, cfg.cop_stop_margin_m
+    assert guard.factor(0.05, free) == 1.0 and guard.factor(0.05, None) == 1.0
+    assert guard.factor(0.05, stop) == 0.0 and guard.factor(0.05, stop - 0.01) == 0.0
+    assert guard.factor(0.05, 0.5 * (free + stop)) == pytest.approx(0.5)
+    # The smaller of the capture point's and the centre of pressure's factors.
+    dcm_half = 0.5 * (cfg.free_margin_m + cfg.stop_margin_m)
+    assert guard.factor(dcm_half, free) == pytest.approx(0.5)
+    assert guard.factor(None, stop) == 0.0
+
+
 def test_a_tilting_robot_puts_the_foot_down():
     guard = started_guard()
     guard.target(np.array([0.0, -0.05, 0.1]), margin_m=0.05, tilt_excess_rad=math.radians(12))

@@ -1,7 +1,9 @@
 """Issue 11's mechanisms of fast single support, each in closed loop against the same episode
 without it: re-anchoring a landed foot where it really is, the weight shift started from a
-recording's upcoming lift, and the bound of the centroidal angular momentum rate; and each
-mechanism's rule on its own."""
+recording's upcoming lift, the swing aimed at the recording's swing foot ahead, the swing
+held while the measured centre of pressure is on the sole's edge, the swing leg's own velocity
+fraction, and the bound of the centroidal angular momentum rate; and each mechanism's rule on
+its own."""
 
 from __future__ import annotations
 
@@ -12,9 +14,10 @@ from conftest import PROJECT_ROOT
 
 from nao_imitation_env.balance.phase import SupportPhase
 from nao_imitation_env.control.controller import Controller, ControllerConfig
+from nao_imitation_env.control.feasibility import FeasibilityConfig
 from nao_imitation_env.control.reanchor import SupportAnchor
 from nao_imitation_env.control.state import RobotState
-from nao_imitation_env.control.weight_shift import LiftPreview
+from nao_imitation_env.control.weight_shift import LiftPreview, led_swing_position
 from nao_imitation_env.evaluation.episode import ClosedLoop
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.robot import NaoModel
@@ -31,12 +34,16 @@ def nao() -> NaoModel:
 class Episode:
     """One closed-loop episode of a bundled take, with what the tests look at."""
 
-    def __init__(self, nao, stem, *, config=None, live=False, speed=1.0, seed=0):
-        loop = ClosedLoop(read_mvnx(DEMO / f"{stem}.mvnx"), speed, seed, nao=nao)
+    def __init__(self, nao, stem, *, config=None, live=False, lead=True, speed=1.0, seed=0):
+        take = read_mvnx(DEMO / f"{stem}.mvnx")
+        loop = ClosedLoop(take, speed, seed, nao=nao)
         if config is not None:
             loop.controller = Controller(nao, config)
         if live:  # no future: as a live stream
             loop.lifts = LiftPreview(np.zeros(1, dtype=int), loop.sim.control_period_s)
+        elif not lead:  # the upcoming lifts, not the swing foot ahead
+            loop.lifts = LiftPreview.of_take(take)
+            loop.lifts.swing_support_m = None
         loop.reset()
         self.human_lift_s = self.robot_lift_s = None
         momentum, single = [], []
@@ -62,12 +69,15 @@ class Episode:
 
 
 # -- re-anchoring ------------------------------------------------------------------------------
-@pytest.mark.parametrize(("stem", "slip_max_mm"), [("kick_fast", 6.0), ("knee_raise_fast", 4.0)])
+@pytest.mark.parametrize(
+    ("stem", "slip_max_mm", "gain_mm"), [("kick_fast", 3.0, 2.0), ("knee_raise_fast", 3.0, 3.0)]
+)
 def test_a_landed_foot_is_reanchored_where_it_is_and_the_stance_foot_stays_put(
-    nao, stem, slip_max_mm
+    nao, stem, slip_max_mm, gain_mm
 ):
-    with_it = Episode(nao, stem)
-    without = Episode(nao, stem, config=ControllerConfig(reanchor=None))
+    # Twice a person's speed: the swing is short and the foot lands off its plan.
+    with_it = Episode(nao, stem, speed=2.0)
+    without = Episode(nao, stem, config=ControllerConfig(reanchor=None), speed=2.0)
     for episode in (with_it, without):
         assert not episode.record["fell"], episode.record["fall_reason"]
         assert episode.record["limit_violations"] == 0
@@ -76,7 +86,7 @@ def test_a_landed_foot_is_reanchored_where_it_is_and_the_stance_foot_stays_put(
     # unloaded by the landing).
     assert with_it.loop.controller.anchor.count >= 1
     assert with_it.record["stance_slip_mm"] <= slip_max_mm
-    assert without.record["stance_slip_mm"] > with_it.record["stance_slip_mm"] + 3.0
+    assert without.record["stance_slip_mm"] > with_it.record["stance_slip_mm"] + gain_mm
 
 
 def test_the_reanchored_sole_is_the_other_sole_moved_by_the_measured_relative_pose(nao):
@@ -145,6 +155,79 @@ def test_the_lift_preview_announces_the_next_long_lift_within_its_lead():
     assert preview.upcoming(0.5, 1.0) is None and at(len(phases)) is None
     with pytest.raises(ValueError):
         LiftPreview(phases, 0.02, lead_s=-1.0)
+
+
+# -- the swing foot ahead, the centre of pressure, the swing leg's speed ------------------------
+def test_a_swing_aimed_at_the_recorded_foot_ahead_follows_the_human_closer(nao):
+    led = Episode(nao, "kick_fast")
+    unled = Episode(nao, "kick_fast", lead=False)
+    for episode in (led, unled):
+        assert not episode.record["fell"], episode.record["fall_reason"]
+        assert episode.record["limit_violations"] == 0
+    # The swing leg at its velocity limits trails its target by about a tenth of a second;
+    # aimed that far ahead, its foot is nearer where the human's is.
+    assert led.record["foot_error_mm"] < unled.record["foot_error_mm"] - 10.0
+    assert led.record["stance_slip_mm"] <= 5.0
+    assert led.record["guard_events"] >= 1 and led.record["swing_limited_s"] > 0.1
+
+
+def test_the_swing_waits_while_the_stance_sole_carries_the_robot_on_its_edge(nao):
+    watched = Episode(nao, "kick_fast")
+    blind = FeasibilityConfig(cop_stop_margin_m=-1.0, cop_free_margin_m=-0.5)  # never binds
+    unwatched = Episode(nao, "kick_fast", config=ControllerConfig(feasibility=blind))
+    for episode in (watched, unwatched):
+        assert not episode.record["fell"], episode.record["fall_reason"]
+    # With the load on the heel FSRs as the leg swings back down, the sole turns on its edge
+    # under the leg's yaw moment.
+    assert watched.record["stance_slip_mm"] <= 5.0
+    assert unwatched.record["stance_slip_mm"] > watched.record["stance_slip_mm"] + 3.0
+
+
+def test_the_swing_leg_moves_faster_than_the_stance_leg_and_its_foot_follows_closer(nao):
+    fast = Episode(nao, "kick_fast")
+    slow = Episode(nao, "kick_fast", config=ControllerConfig(swing_leg_velocity_scale=0.7))
+    assert not fast.record["fell"] and not slow.record["fell"]
+    assert fast.record["limit_violations"] == 0
+    assert fast.record["foot_error_mm"] < slow.record["foot_error_mm"] - 6.0
+    # The plan's bounds of each phase: the swing leg's (not its shared HipYawPitch) at
+    # swing_leg_velocity_scale, the stance leg's and both in double support at the legs' scale.
+    controller = Controller(nao, ControllerConfig())
+    cfg = controller.config
+    limit = controller.stack.velocity_limit
+    v_max = dict(zip(nao_constants.JOINT_NAMES, nao_constants.V_MAX_RAD_S, strict=True))
+    for phase, swinging in ((SupportPhase.LEFT, "R"), (SupportPhase.RIGHT, "L"), (0, "")):
+        limit.scale_joints(controller._velocity_factors[SupportPhase(phase)])
+        for joint, bound in zip(limit.joints, limit.v_max, strict=True):
+            scale = cfg.safety.velocity_scale
+            if "Hip" in joint or "Knee" in joint or "Ankle" in joint:
+                own = joint[0] == swinging and "Yaw" not in joint
+                scale *= cfg.swing_leg_velocity_scale if own else cfg.leg_velocity_scale
+            assert bound == pytest.approx(scale * v_max[joint]), (phase, joint)
+
+
+def test_the_swing_ahead_stays_within_the_single_support_and_lands_with_the_human():
+    double, left = int(SupportPhase.DOUBLE), int(SupportPhase.LEFT)
+    phases = np.array([double] * 5 + [left] * 10 + [double] * 5)
+    swing = np.full((20, 3), np.nan)
+    swing[5:15] = np.column_stack([np.arange(10.0), np.zeros(10), np.arange(10.0)])
+    rotation = np.tile(np.eye(3), (20, 1, 1))
+    preview = LiftPreview(phases, 0.02, 1.0, swing_support_m=swing, swing_rotation_support=rotation,
+                          swing_lead_s=0.04)  # fmt: skip
+
+    def at(i: int, speed: float = 1.0):
+        return preview.swing_ahead(1.0 + 0.02 * i, speed)
+
+    assert at(2) is None and at(16) is None  # double support: nothing to aim at
+    assert at(6).phase == SupportPhase.LEFT and at(6).position_support_m[0] == 3.0  # 2 ahead
+    assert at(6, speed=2.0).position_support_m[0] == 5.0  # twice the take time ahead
+    assert at(13).position_support_m[0] == 9.0  # not past the end of the single support
+    assert LiftPreview(phases, 0.02).swing_ahead(1.1, 1.0) is None  # no swing samples
+    # Near the floor the led target is no lower than the human's own.
+    now, ahead = np.array([0.0, 0.0, 0.02]), np.array([0.1, 0.0, 0.0])
+    np.testing.assert_allclose(led_swing_position(now, ahead, 0.03), [0.1, 0.0, 0.02])
+    high = np.array([0.0, 0.0, 0.2])
+    np.testing.assert_allclose(led_swing_position(high, ahead, 0.03), [0.1, 0.0, 0.03])
+    np.testing.assert_allclose(led_swing_position(high, high + 0.01, 0.03), high + 0.01)
 
 
 # -- the rate of the centroidal angular momentum ---------------------------------------------

@@ -17,7 +17,10 @@ Gymnasium environment and the real robot; it never knows which. Per tick, top to
    as the measured capture point nears or leaves the stance sole). A foot that lands, or that
    unloaded and carries again, has its planned sole re-anchored where the encoders say it is
    (:mod:`~nao_imitation_env.control.reanchor`); from a recording, the CoM moves over the stance
-   foot before the human lifts (``lift_ahead``, :mod:`~nao_imitation_env.control.weight_shift`).
+   foot before the human lifts (``lift_ahead``, :mod:`~nao_imitation_env.control.weight_shift`),
+   and the swing aims at the human's swing foot a little ahead (``swing_ahead``), so that the
+   swing leg, at its velocity limits, trails it to where the human's foot is. In single support
+   the swing leg may use ``swing_leg_velocity_scale`` of its velocity limits.
 3. **Balance**: the CoM reference, plus the bounded learned residual and the measured
    centre-of-pressure feedback, goes through the LIPM balance filter, whose ZMP stays inside the
    shrunk polygon (:class:`~nao_imitation_env.balance.BalanceFilter`).
@@ -69,6 +72,7 @@ from nao_imitation_env.control.reanchor import ReanchorConfig, SupportAnchor
 from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
 from nao_imitation_env.control.servo import ServoFeedforward
 from nao_imitation_env.control.state import JointCommand, RobotState
+from nao_imitation_env.control.weight_shift import SwingAhead, led_swing_position
 from nao_imitation_env.hqp import HierarchicalQP, SolveResult
 from nao_imitation_env.hqp.joints import one_dof_joint_names
 from nao_imitation_env.human.frame import HumanFrame
@@ -125,6 +129,9 @@ class ControllerConfig:
             velocity limits (the safety layer still allows all of it). The hands level reaches
             with the whole body when an arm saturates, and at the hips' full speed the torso
             swing's second-order effect moves the planned feet.
+        swing_leg_velocity_scale: in single support, the swing leg's fraction instead (its
+            HipYawPitch, shared with the stance leg, keeps ``leg_velocity_scale``): the swing
+            foot is what lags a fast human, and the stance foot's plan does not move with it.
         swing_tilt_max_rad: the swing sole's target tilts at most this much from level (see
             :meth:`Controller._swing_rotation`).
         knee_reach_rad: the base-height target is capped at what the stance legs reach with
@@ -173,6 +180,7 @@ class ControllerConfig:
     knee_min_rad: float = 0.15
     knee_reach_rad: float = 0.3
     leg_velocity_scale: float = 0.7
+    swing_leg_velocity_scale: float = 1.0
     swing_tilt_max_rad: float = 0.1
     servo_stiffness_nm_per_rad: tuple[float, float] | None = (60.0, 21.1)
     servo_lead_s: float = 0.05
@@ -263,7 +271,9 @@ class Controller:
             nao_model,
             position_margin_rad=self.config.safety.position_margin_rad,
             velocity_scale=self.config.safety.velocity_scale,
-            leg_velocity_scale=self.config.leg_velocity_scale,
+            leg_velocity_scale=max(
+                self.config.leg_velocity_scale, self.config.swing_leg_velocity_scale
+            ),
             knee_min_rad=self.config.knee_min_rad,
             self_collision=self.config.self_collision,
         )
@@ -273,6 +283,7 @@ class Controller:
                 self.stack, nao_model, self.config.momentum_rate_max_nm
             )
         self.solver = HierarchicalQP(model, self.stack.levels, self.dt_s)
+        self._velocity_factors = {phase: self._velocity_factors_of(phase) for phase in SupportPhase}
 
         # JOINT_NAMES order -> the joint task's order (pinocchio's).
         tracked = one_dof_joint_names(model)
@@ -344,6 +355,7 @@ class Controller:
         pin.framesForwardKinematics(self._model, self._data, q)
         self._q = q
         self.contact.reset([flat_on_floor(self._data.oMf[i]) for i in self._sole_ids])
+        self.stack.velocity_limit.scale_joints(self._velocity_factors[SupportPhase.DOUBLE])
         self.stack.posture.set_target(self.nao.stand_q())
         self.solver.state.update(q)
         self.stack.base_height.set_target_from_state(self.solver.state)
@@ -390,6 +402,7 @@ class Controller:
         residual_com_m: np.ndarray | None = None,
         preview: Sequence[Targets] | None = None,
         lift_ahead: SupportPhase | None = None,
+        swing_ahead: SwingAhead | None = None,
     ) -> JointCommand:
         """One control tick: the newest human frame (or None) and the measured state in, the
         joint command out. ``residual_com_m`` (2,) is the learned CoM correction in the support
@@ -397,7 +410,9 @@ class Controller:
         retargeter's targets of the next ticks, so the balance filter can look ahead.
         ``lift_ahead`` (recordings only, :class:`~nao_imitation_env.control.weight_shift.
         LiftPreview`) is the single support the human enters shortly: the CoM moves over that
-        stance foot before the lift."""
+        stance foot before the lift. ``swing_ahead`` (recordings only, :meth:`~nao_imitation_env.
+        control.weight_shift.LiftPreview.swing_ahead`) is the human's swing foot a little
+        ahead: the swing aims there."""
         if self._q is None:
             raise RuntimeError("Controller.reset(state) must be called before step()")
         t0 = time.perf_counter()
@@ -430,7 +445,9 @@ class Controller:
                 targets, support_pose, polygon, cop, residual_com_m, preview, lift_ahead
             )
             tilt_excess = tilt_rad(state.torso_quat_wxyz) - planned_tilt
-            self._set_hqp_targets(targets, support_pose, balance_out, polygon, dcm, tilt_excess)
+            self._set_hqp_targets(
+                targets, support_pose, balance_out, polygon, dcm, tilt_excess, cop, swing_ahead
+            )
             if self.momentum_rate is not None:
                 self.momentum_rate.enabled = self.contact.phase != SupportPhase.DOUBLE
             hqp = self.solver.solve(self._q)
@@ -461,6 +478,22 @@ class Controller:
         return self.guard.report()
 
     # -- the pieces of a tick ----------------------------------------------------------------------
+    def _velocity_factors_of(self, phase: SupportPhase) -> np.ndarray:
+        """The factors on the plan's velocity limits (built with the larger of the two leg
+        scales) in ``phase``: ``leg_velocity_scale`` for the legs, ``swing_leg_velocity_scale``
+        for the swing leg but its HipYawPitch (one motor with the stance leg's)."""
+        cfg = self.config
+        built = max(cfg.leg_velocity_scale, cfg.swing_leg_velocity_scale)
+        swinging = {SupportPhase.LEFT: "R", SupportPhase.RIGHT: "L"}.get(phase)
+        factors = []
+        for joint in self.stack.velocity_limit.joints:
+            scale = built
+            if joint in LEG_JOINTS:
+                own = joint[0] == swinging and "Yaw" not in joint
+                scale = cfg.swing_leg_velocity_scale if own else cfg.leg_velocity_scale
+            factors.append(scale / built)
+        return np.array(factors)
+
     def _update_contact(
         self, wanted: SupportPhase, dcm: np.ndarray | None, state: RobotState
     ) -> None:
@@ -487,6 +520,7 @@ class Controller:
                 wanted = before
         contact.update(wanted, self.solver.state, self._q, self.balance.com_m, self.balance.dcm_m)
         if contact.phase != before:
+            self.stack.velocity_limit.scale_joints(self._velocity_factors[contact.phase])
             if before == SupportPhase.DOUBLE:
                 k = 1 if contact.phase == SupportPhase.LEFT else 0
                 self.solver.state.update(self._q)
@@ -581,6 +615,8 @@ class Controller:
         polygon: SupportPolygon,
         dcm: np.ndarray | None,
         tilt_excess_rad: float,
+        cop: np.ndarray | None = None,
+        swing_ahead: SwingAhead | None = None,
     ) -> None:
         stack = self.stack
         yaw = float(support_pose[2])
@@ -615,7 +651,9 @@ class Controller:
         stack.head_orientation.set_target_rotation(pose.head_rotation)
         stack.joints.set_target(pose.q_tracked_rad)
         if self.contact.phase != SupportPhase.DOUBLE:
-            self._set_swing_target(targets, rz, origin, polygon, dcm, tilt_excess_rad)
+            self._set_swing_target(
+                targets, rz, origin, polygon, dcm, tilt_excess_rad, cop, swing_ahead
+            )
 
     def _set_swing_target(
         self,
@@ -625,10 +663,12 @@ class Controller:
         polygon: SupportPolygon,
         dcm: np.ndarray | None,
         tilt_excess_rad: float,
+        cop: np.ndarray | None,
+        swing_ahead: SwingAhead | None,
     ) -> None:
-        """The swing sole's target: the human's, as far and as fast as the feasibility guard
-        allows (flat towards its pre-lift place when the guard lowers it or the human is
-        back on both feet)."""
+        """The swing sole's target: the human's (led to ``swing_ahead`` when given), as far and
+        as fast as the feasibility guard allows (flat towards its pre-lift place when the guard
+        lowers it or the human is back on both feet)."""
         stack, guard = self.stack, self.guard
         k = 1 if self.contact.phase == SupportPhase.LEFT else 0
         human = None
@@ -636,16 +676,24 @@ class Controller:
             targets.support_phase == self.contact.phase
             and targets.swing_foot_position_support_m is not None
         ):
-            human = rz @ targets.swing_foot_position_support_m + origin
+            position_s = targets.swing_foot_position_support_m
+            rotation_s = targets.swing_foot_rotation_support
+            if swing_ahead is not None and swing_ahead.phase == self.contact.phase:
+                position_s = led_swing_position(
+                    position_s, swing_ahead.position_support_m, guard.config.lead_floor_m
+                )
+                rotation_s = swing_ahead.rotation_support
+            human = rz @ position_s + origin
             hip = self.solver.state.data.oMi[self._hip_ids[k]].translation
             human = guard.reachable(human, hip)
         else:
             guard.lowered = False
         margin = None if dcm is None else float(polygon.signed_distance(dcm))
-        position = guard.target(human, margin, tilt_excess_rad)
+        cop_margin = None if cop is None else float(polygon.signed_distance(cop))
+        position = guard.target(human, margin, tilt_excess_rad, cop_margin)
         human_rotation = None
         if human is not None:
-            human_rotation = self._swing_rotation(rz @ targets.swing_foot_rotation_support)
+            human_rotation = self._swing_rotation(rz @ rotation_s)
         rotation = guard.orientation(human_rotation)
         swing = stack.left_foot_swing if k == 0 else stack.right_foot_swing
         swing.set_target(pin.SE3(rotation, position))

@@ -23,7 +23,12 @@ distance of ``xi`` to the stance sole (positive inside).
   system, ``v_des = clip_norm((p_h - p) / tau_s, s v_max)``, ``v <- v + clip_norm(v_des - v,
   a_max dt)``, ``p <- p + v dt``, with the feasibility factor ``s = clip((m - stop) / (free -
   stop), 0, 1)``: slower as the capture point nears the sole's edge, held at ``s = 0`` (this
-  also bounds the rate of the swing leg's momentum, which the LIPM leaves out);
+  also bounds the rate of the swing leg's momentum, which the LIPM leaves out); ``s`` is also at
+  most ``clip((m_p - cop_stop) / (cop_free - cop_stop), 0, 1)`` with ``m_p`` the margin of the
+  centre of pressure the FSRs measure in the stance sole: a sole whose load is all on its heel
+  (or toe) FSRs is about to roll onto that edge, and a sole on its edge turns under the yaw
+  moment of the swinging leg (the FSRs span less than the sole: at the heel their CoP stays
+  about 18 mm inside the sole's edge);
 - *put the foot back down*: when ``m`` falls below ``down_margin_m`` or the measured torso tilt
   exceeds the plan's by ``tilt_down_rad``, the target becomes the sole's pre-lift place on the
   floor, reached at the same bounded speed, flat; the foot stays down (the robot in double support)
@@ -85,6 +90,12 @@ class FeasibilityConfig:
         flat_below_m: below this height the sole's target orientation is blended to level.
         touchdown_speed_m_s: the target's downward speed bound at the floor.
         touchdown_time_constant_s: above the floor the bound grows by the height over this.
+        cop_free_margin_m: measured centre of pressure this far inside the stance sole: the
+            swing is free.
+        cop_stop_margin_m: at this margin of the centre of pressure the swing is held.
+        lead_floor_m: a swing target led from a recording's future
+            (:func:`~nao_imitation_env.control.weight_shift.led_swing_position`) stays above
+            the human's own target below this height.
     """
 
     free_margin_m: float = 0.015
@@ -105,6 +116,9 @@ class FeasibilityConfig:
     flat_below_m: float = 0.03
     touchdown_speed_m_s: float = 0.1
     touchdown_time_constant_s: float = 0.05
+    cop_free_margin_m: float = 0.04
+    cop_stop_margin_m: float = 0.02
+    lead_floor_m: float = 0.03
 
 
 class MeasuredCapturePoint:
@@ -199,14 +213,16 @@ class SwingGuard:
         self._limited_last = False
 
     # -- decisions -----------------------------------------------------------------------------
-    def factor(self, margin_m: float | None) -> float:
-        """The feasibility factor ``s`` in [0, 1] for the capture point's margin (1 if None)."""
-        if margin_m is None:
-            return 1.0
+    def factor(self, margin_m: float | None, cop_margin_m: float | None = None) -> float:
+        """The feasibility factor ``s`` in [0, 1] for the capture point's margin and the
+        measured centre of pressure's (each 1 if None)."""
         cfg = self.config
-        return min(
-            1.0, max(0.0, (margin_m - cfg.stop_margin_m) / (cfg.free_margin_m - cfg.stop_margin_m))
-        )
+        s = 1.0
+        if margin_m is not None:
+            s = _ramp(margin_m, cfg.stop_margin_m, cfg.free_margin_m)
+        if cop_margin_m is not None:
+            s = min(s, _ramp(cop_margin_m, cfg.cop_stop_margin_m, cfg.cop_free_margin_m))
+        return s
 
     def lift_allowed(self, stance_polygon: SupportPolygon, dcm_m: np.ndarray | None) -> bool:
         """A foot may leave the floor: the measured capture point is ``free_margin_m`` inside
@@ -250,10 +266,11 @@ class SwingGuard:
         human_m: np.ndarray | None,
         margin_m: float | None,
         tilt_excess_rad: float,
+        cop_margin_m: float | None = None,
     ) -> np.ndarray:
         """(3,) this tick's swing target (world) toward the human's ``human_m`` (or, None, the
-        floor where the foot lifted), limited by the capture point's ``margin_m`` and the
-        measured tilt beyond the plan's."""
+        floor where the foot lifted), limited by the capture point's ``margin_m``, the measured
+        centre of pressure's ``cop_margin_m`` and the measured tilt beyond the plan's."""
         cfg = self.config
         if self.position_m is None:
             raise RuntimeError("SwingGuard.begin() must come before target()")
@@ -262,7 +279,7 @@ class SwingGuard:
         ):
             self.putting_down = True
         goal = self._down_place_m if self.putting_down or human_m is None else human_m
-        s = 1.0 if self.putting_down or human_m is None else self.factor(margin_m)
+        s = 1.0 if self.putting_down or human_m is None else self.factor(margin_m, cop_margin_m)
         v_des = _clip_norm(
             (goal - self.position_m) / cfg.swing_time_constant_s, s * cfg.swing_speed_m_s
         )
@@ -338,6 +355,11 @@ class SwingGuard:
 def _level(rotation: np.ndarray) -> np.ndarray:
     """The rotation about the vertical with ``rotation``'s yaw."""
     return pin.utils.rpyToMatrix(0.0, 0.0, math.atan2(rotation[1, 0], rotation[0, 0]))
+
+
+def _ramp(x: float, zero_at: float, one_at: float) -> float:
+    """``clip((x - zero_at) / (one_at - zero_at), 0, 1)``."""
+    return min(1.0, max(0.0, (x - zero_at) / (one_at - zero_at)))
 
 
 def _clip_norm(v: np.ndarray, bound: float) -> np.ndarray:

@@ -4,7 +4,8 @@ Per control tick (period T, 20 ms at 50 Hz), top to bottom::
 
     frame   = source.latest(t)                       # TakeSource: the take at speed s
     command = controller.step(frame, state, residual_com_m,   # ends in its SafetyLayer
-                              lift_ahead)            # the take's next lift (LiftPreview)
+                              lift_ahead,            # the take's next lift (LiftPreview)
+                              swing_ahead)           # its swing foot a little ahead
     sim.send(command); sim.wait_next_tick()          # physics: T / dt steps
     state   = sim.read_state()                       # encoders, IMU, FSRs (no ground truth)
     metrics.add(sim.ground_truth(), what the controller aimed at, the command sent)
@@ -247,13 +248,14 @@ class ClosedLoop:
             self.frame = holding_end_pose(self.take, self._held_ticks, period_take_s)
         else:
             self.frame = source.latest(sim.time_s)
+        ahead = not self.settling
+        take_time_s = source.take_time(sim.time_s)
         command = self.controller.step(
             self.frame,
             self.state,
             residual_com_m=residual_com_m,
-            lift_ahead=None
-            if self.settling
-            else self.lifts.upcoming(source.take_time(sim.time_s), self.speed),
+            lift_ahead=self.lifts.upcoming(take_time_s, self.speed) if ahead else None,
+            swing_ahead=self.lifts.swing_ahead(take_time_s, self.speed) if ahead else None,
         )
         sim.send(command)
         sim.wait_next_tick()

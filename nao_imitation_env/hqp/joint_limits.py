@@ -114,11 +114,22 @@ class JointVelocityLimit(BoxConstraint):
             raise HqpError(f"{name}: scale must be in (0, 1], got {scale}")
         if not np.all((limits > 0) & (limits < _UNBOUNDED)):
             raise HqpError(f"{name}: velocity limits must be finite and > 0, got {limits}")
-        self.v_max = scale * limits
+        self._v_max_built = scale * limits
+        super().__init__(idx_v, model.nv, slack_weight, name)
+        self.scale_joints(np.ones(len(self.joints)))
+
+    def scale_joints(self, factors: np.ndarray) -> None:
+        """From now on the limits are ``factors`` (n,) (in ``joints`` order, each in (0, 1])
+        times the limits built (``v_max`` and ``scale`` of the constructor)."""
+        factors = np.asarray(factors, dtype=float)
+        if factors.shape != self._v_max_built.shape or not np.all(
+            (factors > 0.0) & (factors <= 1.0)
+        ):
+            raise HqpError(f"{self.name}: factors must be ({len(self.joints)},) in (0, 1]")
+        self.v_max = self._v_max_built * factors
         self._v_min = -self.v_max
         for a in (self.v_max, self._v_min):
             a.setflags(write=False)
-        super().__init__(idx_v, model.nv, slack_weight, name)
 
     def bounds(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray]:
         return self._v_min, self.v_max
