@@ -25,10 +25,11 @@ distance of ``xi`` to the stance sole (positive inside).
   stop), 0, 1)``: slower as the capture point nears the sole's edge, held at ``s = 0`` (this
   also bounds the rate of the swing leg's momentum, which the LIPM leaves out); ``s`` is also at
   most ``clip((m_p - cop_stop) / (cop_free - cop_stop), 0, 1)`` with ``m_p`` the margin of the
-  centre of pressure the FSRs measure in the stance sole: a sole whose load is all on its heel
-  (or toe) FSRs is about to roll onto that edge, and a sole on its edge turns under the yaw
-  moment of the swinging leg (the FSRs span less than the sole: at the heel their CoP stays
-  about 18 mm inside the sole's edge);
+  centre of pressure the FSRs measure in the stance sole. The FSRs span less than the sole
+  (their CoP stays 15 to 18 mm inside its heel and sides), so at ``cop_stop`` the load is all
+  on the heel or one side's FSRs: the sole is about to roll onto that edge, and a sole on its
+  edge turns under the yaw moment of the swinging leg; at ``cop_free`` the CoP is near the
+  sole's middle (NAO's sole is 86 mm wide);
 - *put the foot back down*: when ``m`` falls below ``down_margin_m`` or the measured torso tilt
   exceeds the plan's by ``tilt_down_rad``, the target becomes the sole's pre-lift place on the
   floor, reached at the same bounded speed, flat; the foot stays down (the robot in double support)
@@ -102,7 +103,7 @@ class FeasibilityConfig:
     stop_margin_m: float = 0.0
     down_margin_m: float = -0.01
     tilt_down_rad: float = math.radians(8.0)
-    swing_speed_m_s: float = 0.8
+    swing_speed_m_s: float = 0.5
     swing_accel_m_s2: float = 8.0
     swing_time_constant_s: float = 0.05
     velocity_filter_s: float = 0.04
@@ -117,7 +118,7 @@ class FeasibilityConfig:
     touchdown_speed_m_s: float = 0.1
     touchdown_time_constant_s: float = 0.05
     cop_free_margin_m: float = 0.04
-    cop_stop_margin_m: float = 0.02
+    cop_stop_margin_m: float = 0.015
     lead_floor_m: float = 0.03
 
 
