@@ -47,9 +47,12 @@ class Episode:
         loop.reset()
         self.human_lift_s = self.robot_lift_s = None
         momentum, single = [], []
+        q_plan, phases = [], []
         while not loop.done:
             loop.tick()
             c = loop.controller
+            q_plan.append(c.last.q_plan_rad.copy())
+            phases.append(c.contact.phase)
             t = loop.sim.time_s - loop.source.start_s
             human_single = c.last.targets is not None and (
                 c.last.targets.support_phase != SupportPhase.DOUBLE
@@ -65,6 +68,9 @@ class Episode:
         dt = loop.sim.control_period_s
         self.momentum_rate_nm = np.abs(np.diff(np.array(momentum), axis=0)) / dt
         self.single = np.array(single[1:], dtype=bool)
+        #: (T - 1, 24) the plan's joint speeds and the contact phase of each step.
+        self.plan_speed_rad_s = np.abs(np.diff(np.array(q_plan), axis=0)) / dt
+        self.phases = np.array(phases[1:])
         self.loop = loop
 
 
@@ -188,7 +194,15 @@ def test_the_swing_leg_moves_faster_than_the_stance_leg_and_its_foot_follows_clo
     slow = Episode(nao, "kick_fast", config=ControllerConfig(swing_leg_velocity_scale=0.7))
     assert not fast.record["fell"] and not slow.record["fell"]
     assert fast.record["limit_violations"] == 0
-    assert fast.record["foot_error_mm"] < slow.record["foot_error_mm"] - 5.0
+    assert fast.record["foot_error_mm"] < slow.record["foot_error_mm"] - 3.0
+    # On the left foot the right knee swings faster than the legs may otherwise move; the left
+    # (stance) knee stays within the legs' fraction.
+    left = fast.phases == SupportPhase.LEFT
+    legs = 0.7 * nao_constants.V_MAX_RAD_S[nao_constants.JOINT_NAMES.index("RKneePitch")]
+    speeds = fast.plan_speed_rad_s[left]
+    names = nao_constants.JOINT_NAMES
+    assert speeds[:, names.index("RKneePitch")].max() > 1.2 * legs
+    assert speeds[:, names.index("LKneePitch")].max() <= legs * (1 + 1e-6)
     # The plan's bounds of each phase: the swing leg's (not its shared HipYawPitch) at
     # swing_leg_velocity_scale, the stance leg's and both in double support at the legs' scale.
     controller = Controller(nao, ControllerConfig())

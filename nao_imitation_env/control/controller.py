@@ -217,7 +217,9 @@ class StepInfo:
         cop_world_m: (2,) measured centre of pressure, or None if the feet carry no load.
         hands_target_world_m, hands_plan_world_m: (2, 3) hand targets and the plan's hands.
         hands_target_support_m: (2, 3) hand targets in the support frame.
-        swing_foot_target_world_m: (3,) or None.
+        swing_foot_target_world_m: (3,) in single support the human's sole of the robot's
+            swing foot (the swing target, or on the floor if the human stands on both feet);
+            None in double support or before the first human frame.
         q_human_rad: (24,) human-mapped joint angles (JOINT_NAMES order).
         q_plan_rad: (24,) the plan's joint angles after this tick (before the safety layer).
         q_plan: (31,) the plan's full pinocchio configuration (floating base first).
@@ -785,11 +787,11 @@ class Controller:
             hands_support = targets.hands_support_m.copy()
             q_human = targets.q_human_rad.copy()
             swing = None
-            if (
-                self.contact.phase != SupportPhase.DOUBLE
-                and targets.swing_foot_position_support_m is not None
-            ):
-                swing = rz @ targets.swing_foot_position_support_m + origin
+            if self.contact.phase != SupportPhase.DOUBLE:
+                # The human's sole of the robot's swing foot: its swing target, or its place on
+                # the floor once the human stands on both feet (the robot's may still be up).
+                k = 1 if self.contact.phase == SupportPhase.LEFT else 0
+                swing = rz @ targets.robot_soles_support_m[k] + origin
         else:
             hands_target = hands_plan.copy()
             hands_support = np.full((2, 3), np.nan)
