@@ -19,7 +19,8 @@ Gymnasium environment and the real robot; it never knows which. Per tick, top to
    (:mod:`~nao_imitation_env.control.reanchor`); from a recording, the CoM moves over the stance
    foot before the human lifts (``lift_ahead``, :mod:`~nao_imitation_env.control.weight_shift`),
    and the swing aims at the human's swing foot a little ahead (``swing_ahead``), so that the
-   swing leg, at its velocity limits, trails it to where the human's foot is. In single support
+   swing leg, at its velocity limits, trails it to where the human's foot is; the lift itself
+   starts that much ahead of the human's. In single support
    the swing leg may use ``swing_leg_velocity_scale`` of its velocity limits.
 3. **Balance**: the CoM reference, plus the bounded learned residual and the measured
    centre-of-pressure feedback, goes through the LIPM balance filter, whose ZMP stays inside the
@@ -433,7 +434,10 @@ class Controller:
             self._torso_yaw_rad(),
             self.dt_s,
         )
-        self._update_contact(support_phase, dcm, state)
+        wanted = support_phase
+        if wanted == SupportPhase.DOUBLE and swing_ahead is not None:
+            wanted = swing_ahead.phase  # the human lifts within the lead: lift with the lead
+        self._update_contact(wanted, dcm, state)
         polygon = SupportPolygon.from_feet(
             self.contact.phase, *self.contact.sole_poses(), frame="world"
         )
@@ -674,18 +678,23 @@ class Controller:
         stack, guard = self.stack, self.guard
         k = 1 if self.contact.phase == SupportPhase.LEFT else 0
         human = None
-        if (
-            targets.support_phase == self.contact.phase
-            and targets.swing_foot_position_support_m is not None
-        ):
-            position_s = targets.swing_foot_position_support_m
+        now_s = None
+        if targets.support_phase == self.contact.phase:
+            now_s = targets.swing_foot_position_support_m
             rotation_s = targets.swing_foot_rotation_support
-            if swing_ahead is not None and swing_ahead.phase == self.contact.phase:
-                position_s = led_swing_position(
-                    position_s, swing_ahead.position_support_m, guard.config.lead_floor_m
-                )
-                rotation_s = swing_ahead.rotation_support
-            human = rz @ position_s + origin
+        if swing_ahead is not None and swing_ahead.phase == self.contact.phase:
+            # Aimed ahead; before the human's lift (now_s None) the human's foot is down.
+            ahead = support_frame_pose(swing_ahead.phase, *self.contact.sole_poses())
+            rz = rot_z(float(ahead[2]))
+            origin = np.array([ahead[0], ahead[1], 0.0])
+            now_s = led_swing_position(
+                np.zeros(3) if now_s is None else now_s,
+                swing_ahead.position_support_m,
+                guard.config.lead_floor_m,
+            )
+            rotation_s = swing_ahead.rotation_support
+        if now_s is not None:
+            human = rz @ now_s + origin
             hip = self.solver.state.data.oMi[self._hip_ids[k]].translation
             human = guard.reachable(human, hip)
         else:

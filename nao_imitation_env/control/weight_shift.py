@@ -24,7 +24,11 @@ plan's foot trails its target; from a recording the controller aims the swing at
 swing sole ``swing_lead_s`` of robot time ahead (:meth:`LiftPreview.swing_ahead`: the
 retargeter's swing sole target, support frame, at take time ``t + s swing_lead_s``, within the
 single support the human is in at ``t``; past its end, its last sample), so that the foot
-trailing its target is where the human's is now. Near the floor the lead stops
+trailing its target is where the human's is now. In double support it is the human's swing
+sole at ``t + s swing_lead_s`` if the human is then in a single support long enough to
+prepare (``min_single_s``): the robot lifts that much before the human's lift is reported
+(which comes after the human's foot has risen ``lift_height_m``, about a tenth of a second
+into the lift). Near the floor the lead stops
 (:func:`led_swing_position`): the led target is no lower than the human's own target, or
 ``floor_band_m`` if that is higher: a foot that lands before the human's presses on the floor
 while the robot still stands on the other one, and that one slides.
@@ -181,21 +185,27 @@ class LiftPreview:
 
     def swing_ahead(self, take_time_s: float, speed: float) -> SwingAhead | None:
         """The human's swing sole target ``swing_lead_s`` (robot time) after take time
-        ``take_time_s`` played at ``speed``, within the single support of ``take_time_s``
-        (past its end, its last sample); None in double support or without swing samples."""
+        ``take_time_s`` played at ``speed``: within the single support of ``take_time_s`` (past
+        its end, its last sample); from double support, the single support then entered if it
+        lasts ``min_single_s``; else (and without swing samples) None."""
         if self.swing_support_m is None:
             return None
         i = (take_time_s - self.start_s) / self.sample_s
         if not (math.isfinite(i) and 0.0 <= i < len(self.phases)):
             return None
         now = int(math.floor(i))
-        phase = int(self.phases[now])
-        if phase == int(SupportPhase.DOUBLE):
-            return None
-        run = int(np.searchsorted(self._run_starts, now, side="right")) - 1
-        start, length, _ = self._runs[run]
-        j = min(int(round(i + self.swing_lead_s * speed / self.sample_s)), start + length - 1)
-        j = max(j, now)
-        return SwingAhead(
-            SupportPhase(phase), self.swing_support_m[j], self.swing_rotation_support[j]
-        )
+        j = int(round(i + self.swing_lead_s * speed / self.sample_s))
+        if self.phases[now] == int(SupportPhase.DOUBLE):
+            # The human lifts within the lead: a single support long enough to prepare.
+            j = min(j, len(self.phases) - 1)
+            if self.phases[j] == int(SupportPhase.DOUBLE):
+                return None
+            run = int(np.searchsorted(self._run_starts, j, side="right")) - 1
+            if self._runs[run][1] < self.min_single_s * speed / self.sample_s - 1e-9:
+                return None
+        else:
+            run = int(np.searchsorted(self._run_starts, now, side="right")) - 1
+            start, length, _ = self._runs[run]
+            j = max(min(j, start + length - 1), now)
+        phase = SupportPhase(int(self.phases[j]))
+        return SwingAhead(phase, self.swing_support_m[j], self.swing_rotation_support[j])
