@@ -123,10 +123,11 @@ def test_single_leg_stance_shifts_com_first_and_keeps_stance_foot(name: str):
     # The CoM stays in the support polygon with margin in every tick.
     assert result.com_margin_m().min() >= 0.005
     # The lifted foot follows the (scaled) human foot, as far as the feasibility guard lets it
-    # (bounded swing speed; slowed where the kick takes the CoM to the sole's edge).
+    # (swing target bounded at 0.5 m/s, no take future here: the kick's fastest part trails by
+    # up to 9 cm; slowed where the kick takes the CoM to the sole's edge).
     swing = np.isfinite(result.swing_foot_target[:, 0])
     err = np.linalg.norm(result.swing_foot[swing] - result.swing_foot_target[swing], axis=1)
-    assert err.mean() < 0.007 and err.max() < 0.06
+    assert err.mean() < 0.01 and err.max() < 0.1
     lifted = result.swing_foot[swing, 2]
     assert lifted.max() > 0.02, "the foot really lifts"
 
