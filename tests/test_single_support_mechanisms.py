@@ -19,6 +19,7 @@ from nao_imitation_env.control.reanchor import SupportAnchor
 from nao_imitation_env.control.state import RobotState
 from nao_imitation_env.control.weight_shift import LiftPreview, led_swing_position
 from nao_imitation_env.evaluation.episode import ClosedLoop
+from nao_imitation_env.hqp.errors import HqpError
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.robot import NaoModel
 from nao_imitation_env.robot import constants as nao_constants
@@ -220,6 +221,8 @@ def test_the_swing_leg_moves_faster_than_the_stance_leg_and_its_foot_follows_clo
                 own = joint[0] == swinging and "Yaw" not in joint
                 scale *= cfg.swing_leg_velocity_scale if own else cfg.leg_velocity_scale
             assert bound == pytest.approx(scale * v_max[joint]), (phase, joint)
+    with pytest.raises(HqpError):  # never above the limits built
+        limit.scale_joints(np.full(len(limit.joints), 1.5))
 
 
 def test_the_swing_ahead_stays_within_the_single_support_and_lifts_with_the_lead():
