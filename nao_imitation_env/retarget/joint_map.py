@@ -97,6 +97,7 @@ ELBOW_PLANE_COS = (-0.6, -0.2)
 
 #: NAO's upper-arm frames (after ElbowYaw) in the human N-pose, left and right.
 _N_UA = tuple(geo.rot_y(math.pi / 2.0) @ geo.rot_x(-s * math.pi / 2.0) for s in (1.0, -1.0))
+_N_UA_T = tuple(n.T for n in _N_UA)
 
 _INDEX = {name: i for i, name in enumerate(nao.JOINT_NAMES)}
 #: Indices in ``q`` of the values :func:`_arm` and :func:`_leg` return, left and right.
@@ -140,8 +141,8 @@ class JointMapping:
 
 
 def _head(t: np.ndarray, head: np.ndarray) -> tuple[float, float]:
-    f = (t.T @ head)[:, 0]
-    return math.atan2(f[1], f[0]), math.atan2(-f[2], math.hypot(f[0], f[1]))
+    f0, f1, f2 = (t.T @ head)[:, 0].tolist()
+    return math.atan2(f1, f0), math.atan2(-f2, math.hypot(f0, f1))
 
 
 @functools.lru_cache(maxsize=64)
@@ -162,6 +163,19 @@ def _elbow_correction(reference_dir: np.ndarray) -> np.ndarray:
     return geo.rot_axis(axis / n, math.atan2(n, float(reference_dir @ down)))
 
 
+@functools.lru_cache(maxsize=16)
+def _elbow_corrections(calib: HumanCalibration) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_elbow_correction` of both arms of ``calib`` (identity-keyed: a calibration is
+    immutable)."""
+    return tuple(_elbow_correction_cached(tuple(v)) for v in calib.forearm_in_upper_arm)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """:func:`geo.unit` of a float (3,) array (the same arithmetic, without its conversions)."""
+    n = math.sqrt(float(v @ v))
+    return v / n if n > 0.0 else v
+
+
 def _arm(
     t: np.ndarray, kp: HumanKeypoints, calib: HumanCalibration, k: int, wrist_npose: np.ndarray
 ) -> tuple[float, float, float, float, float]:
@@ -169,61 +183,59 @@ def _arm(
     is ``R_x(wrist_yaw_npose_rad)``."""
     s = 1.0 if k == 0 else -1.0
     limbs = LIMBS[k]
-    beta = s * ELBOW_OFFSET_ANGLE_RAD
-    d = geo.unit(t.T @ (kp.elbow[k] - kp.shoulder[k]))
-    line_roll = math.asin(max(-1.0, min(1.0, float(d[1]))))
-    pitch = math.atan2(-d[2], d[0])
-    roll = line_roll - beta
+    t_t = t.T
+    d0, d1, d2 = _unit(t_t @ (kp.elbow[k] - kp.shoulder[k])).tolist()
+    line_roll = math.asin(max(-1.0, min(1.0, d1)))
+    pitch = math.atan2(-d2, d0)
+    roll = line_roll - s * ELBOW_OFFSET_ANGLE_RAD
     r_d = geo.rot_y(pitch) @ geo.rot_z(line_roll)
     n_ua = _N_UA[k]
     f_ua = kp.aligned[limbs.upper_arm]
-    yaw_twist = geo.best_angle_about_x(r_d.T @ t.T @ f_ua @ n_ua)
-    e_h = (
-        _elbow_correction_cached(tuple(calib.forearm_in_upper_arm[k]))
-        @ f_ua.T
-        @ geo.unit(kp.wrist[k] - kp.elbow[k])
-    )
-    e = n_ua.T @ e_h
-    bend = math.acos(max(-1.0, min(1.0, float(e[0]))))
-    plane = math.atan2(-s * e[2], -s * e[1])
+    yaw_twist = geo.best_angle_about_x(r_d.T @ t_t @ f_ua @ n_ua)
+    e_h = _elbow_corrections(calib)[k] @ f_ua.T @ _unit(kp.wrist[k] - kp.elbow[k])
+    e0, e1, e2 = (_N_UA_T[k] @ e_h).tolist()
+    bend = math.acos(max(-1.0, min(1.0, e0)))
+    plane = math.atan2(-s * e2, -s * e1)
     w = geo.smoothstep(bend, *ELBOW_BEND_PLANE_RAD) * geo.smoothstep(
         math.cos(plane), *ELBOW_PLANE_COS
     )
-    elbow_roll = (1.0 - w) * math.atan2(float(e[1]), float(e[0])) - w * s * bend
+    elbow_roll = (1.0 - w) * math.atan2(e1, e0) - w * s * bend
     elbow_yaw = geo.wrap_angle(yaw_twist + w * plane)
     r_e = r_d @ geo.rot_x(elbow_yaw) @ geo.rot_z(elbow_roll)
-    b_fa = t.T @ kp.aligned[limbs.forearm] @ n_ua @ wrist_npose
+    b_fa = t_t @ kp.aligned[limbs.forearm] @ n_ua @ wrist_npose
     wrist_yaw = geo.best_angle_about_x(r_e.T @ b_fa)
     return pitch, roll, elbow_yaw, elbow_roll, wrist_yaw
 
 
 def _hip_yaw_pitch(p: np.ndarray, thigh: np.ndarray, k: int) -> float:
-    g = (p.T @ thigh)[:, 1]
+    g0, g1, g2 = (p.T @ thigh)[:, 1].tolist()
     if k == 0:
-        return math.atan2(_SQRT2 * g[0], g[1] + g[2])
-    return math.atan2(-_SQRT2 * g[0], g[1] - g[2])
+        return math.atan2(_SQRT2 * g0, g1 + g2)
+    return math.atan2(-_SQRT2 * g0, g1 - g2)
 
 
 def _leg(p: np.ndarray, kp: HumanKeypoints, k: int, hyp: float) -> tuple[float, ...]:
     limbs = LIMBS[k]
     r_a = _HIP_YAW_PITCH_ROTATIONS[k](hyp)
-    d = r_a.T @ geo.unit(p.T @ (kp.knee[k] - kp.hip[k]))
-    roll_dir = math.atan2(d[1], -d[2])
+    r_a_t, p_t = r_a.T, p.T
+    d = r_a_t @ _unit(p_t @ (kp.knee[k] - kp.hip[k]))
+    _, d1, d2 = d.tolist()
+    roll_dir = math.atan2(d1, -d2)
     if abs(roll_dir) > math.pi / 2.0:  # the other solution, with the thigh flexed past 90 deg
         roll_dir = geo.wrap_angle(roll_dir + math.pi)
-    g = r_a.T @ p.T @ kp.aligned[limbs.thigh][:, 1]
-    roll_hinge = math.atan2(g[2], g[1])
-    w = geo.smoothstep(math.hypot(d[1], d[2]), *_THIGH_HORIZONTAL_BLEND)
+    _, g1, g2 = (r_a_t @ p_t @ kp.aligned[limbs.thigh][:, 1]).tolist()
+    roll_hinge = math.atan2(g2, g1)
+    w = geo.smoothstep(math.hypot(d1, d2), *_THIGH_HORIZONTAL_BLEND)
     hip_roll = roll_hinge + w * geo.wrap_angle(roll_dir - roll_hinge)
     r_roll = geo.rot_x(hip_roll)
-    d = r_roll.T @ d
-    hip_pitch = math.atan2(-d[0], -d[2])
+    d0, _, d2 = (r_roll.T @ d).tolist()
+    hip_pitch = math.atan2(-d0, -d2)
     r_t = r_a @ r_roll @ geo.rot_y(hip_pitch)
-    u = r_t.T @ geo.unit(p.T @ (kp.ankle[k] - kp.knee[k]))
-    knee = math.atan2(-u[0], -u[2])
-    m = (r_t @ geo.rot_y(knee)).T @ p.T @ kp.aligned[limbs.foot]
-    fx = m[:, 0]
-    ankle_pitch = math.atan2(-fx[2], fx[0])
+    u0, _, u2 = (r_t.T @ _unit(p_t @ (kp.ankle[k] - kp.knee[k]))).tolist()
+    knee = math.atan2(-u0, -u2)
+    m = (r_t @ geo.rot_y(knee)).T @ p_t @ kp.aligned[limbs.foot]
+    fx0, _, fx2 = m[:, 0].tolist()
+    ankle_pitch = math.atan2(-fx2, fx0)
     ankle_roll = geo.best_angle_about_x(geo.rot_y(ankle_pitch).T @ m)
     return hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll
 
@@ -264,5 +276,6 @@ def map_joints(
     if previous_q_rad is not None:
         prev = np.asarray(previous_q_rad, dtype=float)[_WRAPPING]
         q[_WRAPPING] = prev + geo.wrap_angle_array(q[_WRAPPING] - prev)
-    clipped = np.clip(q, nao.Q_MIN_RAD, nao.Q_MAX_RAD)
+    # np.clip's arithmetic (no limit is zero, so no signed-zero tie) without its wrapper.
+    clipped = np.minimum(np.maximum(q, nao.Q_MIN_RAD), nao.Q_MAX_RAD)
     return JointMapping(q_rad=clipped, q_unclipped_rad=q)
