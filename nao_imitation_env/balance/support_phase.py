@@ -50,6 +50,7 @@ FOOT_POINT_SEGMENTS: tuple[int, int, int, int] = (
     segment_index("RightFoot"),
     segment_index("RightToe"),
 )
+_FOOT_POINT_ROWS = np.array(FOOT_POINT_SEGMENTS)
 
 
 @dataclass(frozen=True)
@@ -179,8 +180,8 @@ class SupportPhaseDetector:
             raise BalanceInputError(f"positions_world_m must be (23, 3), got {pos.shape}")
         contacts = self._contacts(foot_contacts)
         t = float(time_s)
-        z = pos[list(FOOT_POINT_SEGMENTS), 2]
-        if not (math.isfinite(t) and np.all(np.isfinite(z))) or (
+        z = pos[_FOOT_POINT_ROWS, 2]
+        if not (math.isfinite(t) and np.isfinite(z).all()) or (
             self._last_time is not None and t <= self._last_time
         ):
             self.rejected = True
@@ -193,9 +194,10 @@ class SupportPhaseDetector:
         self.source = "height" if contacts is None else "contacts"
         if self._floor is not None:
             heights = z - self._floor
-            lower = [int(np.argmin(heights[0:2])), 2 + int(np.argmin(heights[2:4]))]
-            self.foot_height_m = heights[lower].copy()
-            self.foot_speed_m_s = self._speed[lower].copy()
+            h = heights.tolist()
+            lower = [0 if h[1] >= h[0] else 1, 2 if h[3] >= h[2] else 3]  # np.argmin's choice
+            self.foot_height_m = heights[lower]
+            self.foot_speed_m_s = self._speed[lower]
         elif contacts is None:
             self._last_time = t  # no floor yet: stay in the initial phase
             return self.phase
@@ -213,7 +215,7 @@ class SupportPhaseDetector:
                     wants_change = h < cfg.land_height_m and abs(v) < cfg.land_speed_m_s
             self._debounce(foot, wants_change, t)
         if self._floor is not None:
-            self._track_floor(t, z, z - self._floor)
+            self._track_floor(t, z, heights)
         self.airborne = not (self.foot_down[0] or self.foot_down[1])
         self.phase = _phase_of(self.foot_down[0], self.foot_down[1], self.phase)
         self._last_time = t
@@ -227,7 +229,7 @@ class SupportPhaseDetector:
         flags = np.asarray(foot_contacts, dtype=float)
         if flags.shape != (4,):
             raise BalanceInputError(f"foot_contacts must have 4 flags, got shape {flags.shape}")
-        if not np.all(np.isfinite(flags)):
+        if not np.isfinite(flags).all():
             return None  # unusable flags: fall back to heights for this frame
         return flags > 0.5
 
@@ -242,8 +244,11 @@ class SupportPhaseDetector:
             return
         times = np.array([sample[0] for sample in history])
         heights = np.array([sample[1] for sample in history])
-        centred = times - times.mean()
-        self._speed = centred @ (heights - heights.mean(axis=0)) / float(centred @ centred)
+        # The means as ``mean`` computes them (a sum, then a division by the count).
+        n = len(history)
+        centred = times - float(np.add.reduce(times)) / n
+        mean_heights = np.add.reduce(heights, axis=0) / n
+        self._speed = centred @ (heights - mean_heights) / float(centred @ centred)
 
     def _calibrate(self, t: float, z: np.ndarray) -> None:
         if self._calibration_start is None:

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nao_imitation_env.human import rotations
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.retarget.body import HEAD, LIMBS
 from nao_imitation_env.retarget.calibration import HumanCalibration
@@ -80,7 +79,6 @@ _QUAT_TERMS = (
     (1 * 4 + 3, 0 * 4 + 2, -1.0), (2 * 4 + 3, 0 * 4 + 1, 1.0), (1 * 4 + 1, 2 * 4 + 2, 1.0),
 )  # fmt: skip
 _QUAT_A, _QUAT_B, _QUAT_SIGN = (np.array(column) for column in zip(*_QUAT_TERMS, strict=True))
-_DIAGONAL = np.array([0, 4, 8])
 
 
 def rotation_matrices(q_wxyz: np.ndarray) -> np.ndarray:
@@ -90,13 +88,17 @@ def rotation_matrices(q_wxyz: np.ndarray) -> np.ndarray:
     normalisation, products and sums, term by term), in a few array operations instead of its
     thirty-odd: this runs once per retargeted frame.
     """
-    q = rotations.normalize(q_wxyz)
+    q = np.asarray(q_wxyz, dtype=float)
+    # rotations.normalize's arithmetic (linalg.norm's: the root of the summed squares), without
+    # the wrappers of both.
+    q = q / np.sqrt(np.add.reduce(q * q, axis=-1, keepdims=True))
     lead = q.shape[:-1]
     products = (q[..., :, None] * q[..., None, :]).reshape(lead + (16,))
     m = np.empty(lead + (9,))
-    np.add(products[..., _QUAT_A], _QUAT_SIGN * products[..., _QUAT_B], out=m)
+    np.add(products.take(_QUAT_A, axis=-1), _QUAT_SIGN * products.take(_QUAT_B, axis=-1), out=m)
     m *= 2.0
-    m[..., _DIAGONAL] = 1.0 - m[..., _DIAGONAL]
+    diagonal = m[..., ::4]  # flat entries 0, 4, 8
+    np.subtract(1.0, diagonal, out=diagonal)
     return m.reshape(lead + (3, 3))
 
 
@@ -114,9 +116,9 @@ def human_keypoints(frame: HumanFrame, calib: HumanCalibration) -> HumanKeypoint
     aligned = rots @ calib.alignment
     ankle = pos[_SIDE["foot"]]
     sole = ankle - np.asarray(calib.ankle_height_m)[:, None] * aligned[_SIDE["foot"], :, 2]
-    hand = np.array(
-        [pos[m.hand] + rots[m.hand] @ calib.hand_point_segment_m[k] for k, m in enumerate(LIMBS)]
-    )
+    # Both hands in one stacked product: each matrix of the stack is its own BLAS product.
+    wrist = pos[_SIDE["hand"]]
+    hand = wrist + np.matmul(rots[_SIDE["hand"]], calib.hand_point_segment_m[:, :, None])[..., 0]
     # Each foot's lowest sole point, both feet at once (the same per-point arithmetic).
     seg, offsets, starts = calib.sole_points_both_feet
     z = pos[seg, 2] + np.einsum("kj,kj->k", rots[seg, 2, :], offsets)
@@ -131,7 +133,7 @@ def human_keypoints(frame: HumanFrame, calib: HumanCalibration) -> HumanKeypoint
         ball=pos[_SIDE["toe"]],
         shoulder=shoulder,
         elbow=pos[_SIDE["forearm"]],
-        wrist=pos[_SIDE["hand"]],
+        wrist=wrist,
         hand=hand,
         # The mean of two rows, as ``mean(axis=0)`` computes it, without its call overhead.
         hip_centre=(hip[0] + hip[1]) / 2.0,
