@@ -87,6 +87,10 @@ _SQRT2 = math.sqrt(2.0)
 #: HipYawPitch axes, left and right (Aldebaran).
 HIP_YAW_PITCH_AXES = (np.array([0.0, 1.0, -1.0]) / _SQRT2, np.array([0.0, 1.0, 1.0]) / _SQRT2)
 _HIP_YAW_PITCH_ROTATIONS = tuple(geo.AxisRotation(a) for a in HIP_YAW_PITCH_AXES)
+#: Their angle-free Rodrigues terms, stacked (left, right).
+_HYP_CROSS = np.array([r.cross for r in _HIP_YAW_PITCH_ROTATIONS])
+_HYP_OUTER = np.array([r.outer for r in _HIP_YAW_PITCH_ROTATIONS])
+_EYE = np.eye(3)
 #: Angle of NAO's shoulder->elbow line from the upper-arm (LBicep) x axis, left arm.
 ELBOW_OFFSET_ANGLE_RAD = math.atan2(nao.ELBOW_OFFSET_Y_M, nao.UPPER_ARM_LENGTH_M)
 
@@ -97,10 +101,14 @@ ELBOW_PLANE_COS = (-0.6, -0.2)
 
 #: NAO's upper-arm frames (after ElbowYaw) in the human N-pose, left and right.
 _N_UA = tuple(geo.rot_y(math.pi / 2.0) @ geo.rot_x(-s * math.pi / 2.0) for s in (1.0, -1.0))
-_N_UA_T = tuple(n.T for n in _N_UA)
+_N_UA_STACK = np.array(_N_UA)
+_UPPER_ARMS = np.array([m.upper_arm for m in LIMBS])
+_FOREARMS = np.array([m.forearm for m in LIMBS])
+_THIGHS = np.array([m.thigh for m in LIMBS])
+_FEET = np.array([m.foot for m in LIMBS])
 
 _INDEX = {name: i for i, name in enumerate(nao.JOINT_NAMES)}
-#: Indices in ``q`` of the values :func:`_arm` and :func:`_leg` return, left and right.
+#: Indices in ``q`` of the values :func:`_arms` and :func:`_legs` return, left and right.
 _ARM_INDEX = tuple(
     tuple(
         _INDEX[side + n]
@@ -145,14 +153,6 @@ def _head(t: np.ndarray, head: np.ndarray) -> tuple[float, float]:
     return math.atan2(f1, f0), math.atan2(-f2, math.hypot(f0, f1))
 
 
-@functools.lru_cache(maxsize=64)
-def _elbow_correction_cached(reference_dir: tuple[float, float, float]) -> np.ndarray:
-    """:func:`_elbow_correction`, once per calibration direction (read-only result)."""
-    c = _elbow_correction(np.array(reference_dir))
-    c.setflags(write=False)
-    return c
-
-
 def _elbow_correction(reference_dir: np.ndarray) -> np.ndarray:
     """Smallest rotation taking ``reference_dir`` (unit) to (0, 0, -1)."""
     down = np.array([0.0, 0.0, -1.0])
@@ -164,80 +164,119 @@ def _elbow_correction(reference_dir: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def _elbow_corrections(calib: HumanCalibration) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_elbow_correction` of both arms of ``calib`` (identity-keyed: a calibration is
-    immutable)."""
-    return tuple(_elbow_correction_cached(tuple(v)) for v in calib.forearm_in_upper_arm)
+def _elbow_corrections(calib: HumanCalibration) -> np.ndarray:
+    """(2, 3, 3) :func:`_elbow_correction` of both arms of ``calib`` (identity-keyed: a
+    calibration is immutable; read-only result)."""
+    c = np.array([_elbow_correction(np.array(v)) for v in calib.forearm_in_upper_arm])
+    c.setflags(write=False)
+    return c
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    """:func:`geo.unit` of a float (3,) array (the same arithmetic, without its conversions)."""
-    n = math.sqrt(float(v @ v))
-    return v / n if n > 0.0 else v
+def _units(v: np.ndarray) -> np.ndarray:
+    """:func:`geo.unit` of each row of ``v`` (k, 3), the same arithmetic row by row."""
+    n = [math.sqrt(float(row @ row)) for row in v]
+    return v / np.array([[x if x > 0.0 else 1.0] for x in n])
 
 
-def _arm(
-    t: np.ndarray, kp: HumanKeypoints, calib: HumanCalibration, k: int, wrist_npose: np.ndarray
-) -> tuple[float, float, float, float, float]:
-    """ShoulderPitch, ShoulderRoll, ElbowYaw, ElbowRoll, WristYaw of arm ``k``; ``wrist_npose``
-    is ``R_x(wrist_yaw_npose_rad)``."""
-    s = 1.0 if k == 0 else -1.0
-    limbs = LIMBS[k]
+def _rotations(axis: str, angles_rad: tuple[float, float]) -> np.ndarray:
+    """(2, 3, 3) ``geo.rot_<axis>`` of two angles."""
+    c0, s0, c1, s1 = (f(a) for a in angles_rad for f in (math.cos, math.sin))
+    if axis == "x":
+        flat = [1.0, 0.0, 0.0, 0.0, c0, -s0, 0.0, s0, c0, 1.0, 0.0, 0.0, 0.0, c1, -s1, 0.0, s1, c1]
+    elif axis == "y":
+        flat = [c0, 0.0, s0, 0.0, 1.0, 0.0, -s0, 0.0, c0, c1, 0.0, s1, 0.0, 1.0, 0.0, -s1, 0.0, c1]
+    else:
+        flat = [c0, -s0, 0.0, s0, c0, 0.0, 0.0, 0.0, 1.0, c1, -s1, 0.0, s1, c1, 0.0, 0.0, 0.0, 1.0]
+    return np.array(flat).reshape(2, 3, 3)
+
+
+def _column(v: np.ndarray) -> np.ndarray:
+    """(k, 3, 1) the rows of ``v`` (k, 3) as columns, for stacked matrix-vector products."""
+    return v[:, :, None]
+
+
+def _arms(
+    t: np.ndarray, kp: HumanKeypoints, calib: HumanCalibration, wrist_npose: np.ndarray
+) -> list[tuple[float, float, float, float, float]]:
+    """ShoulderPitch, ShoulderRoll, ElbowYaw, ElbowRoll, WristYaw of the left and right arm;
+    ``wrist_npose`` is ``R_x(wrist_yaw_npose_rad)``. The products of both arms are stacked
+    (each matrix of a stack is multiplied by the same BLAS call as alone)."""
     t_t = t.T
-    d0, d1, d2 = _unit(t_t @ (kp.elbow[k] - kp.shoulder[k])).tolist()
-    line_roll = math.asin(max(-1.0, min(1.0, d1)))
-    pitch = math.atan2(-d2, d0)
-    roll = line_roll - s * ELBOW_OFFSET_ANGLE_RAD
-    r_d = geo.rot_y(pitch) @ geo.rot_z(line_roll)
-    n_ua = _N_UA[k]
-    f_ua = kp.aligned[limbs.upper_arm]
-    yaw_twist = geo.best_angle_about_x(r_d.T @ t_t @ f_ua @ n_ua)
-    e_h = _elbow_corrections(calib)[k] @ f_ua.T @ _unit(kp.wrist[k] - kp.elbow[k])
-    e0, e1, e2 = (_N_UA_T[k] @ e_h).tolist()
-    bend = math.acos(max(-1.0, min(1.0, e0)))
-    plane = math.atan2(-s * e2, -s * e1)
-    w = geo.smoothstep(bend, *ELBOW_BEND_PLANE_RAD) * geo.smoothstep(
-        math.cos(plane), *ELBOW_PLANE_COS
+    mm = np.matmul
+    d = _units(mm(t_t, _column(kp.elbow - kp.shoulder))[..., 0]).tolist()
+    line_roll = [math.asin(max(-1.0, min(1.0, dk[1]))) for dk in d]
+    pitch = [math.atan2(-dk[2], dk[0]) for dk in d]
+    r_d = mm(_rotations("y", pitch), _rotations("z", line_roll))
+    f_ua = kp.aligned[_UPPER_ARMS]
+    twist = mm(mm(mm(r_d.transpose(0, 2, 1), t_t), f_ua), _N_UA_STACK)
+    yaw_twist = [geo.best_angle_about_x(m) for m in twist]
+    e_h = mm(
+        mm(_elbow_corrections(calib), f_ua.transpose(0, 2, 1)),
+        _column(_units(kp.wrist - kp.elbow)),
     )
-    elbow_roll = (1.0 - w) * math.atan2(e1, e0) - w * s * bend
-    elbow_yaw = geo.wrap_angle(yaw_twist + w * plane)
-    r_e = r_d @ geo.rot_x(elbow_yaw) @ geo.rot_z(elbow_roll)
-    b_fa = t_t @ kp.aligned[limbs.forearm] @ n_ua @ wrist_npose
-    wrist_yaw = geo.best_angle_about_x(r_e.T @ b_fa)
-    return pitch, roll, elbow_yaw, elbow_roll, wrist_yaw
+    e = mm(_N_UA_STACK.transpose(0, 2, 1), e_h)[..., 0].tolist()
+    out, elbow_yaw, elbow_roll = [], [], []
+    for k, (e0, e1, e2) in enumerate(e):
+        s = 1.0 if k == 0 else -1.0
+        bend = math.acos(max(-1.0, min(1.0, e0)))
+        plane = math.atan2(-s * e2, -s * e1)
+        w = geo.smoothstep(bend, *ELBOW_BEND_PLANE_RAD) * geo.smoothstep(
+            math.cos(plane), *ELBOW_PLANE_COS
+        )
+        elbow_roll.append((1.0 - w) * math.atan2(e1, e0) - w * s * bend)
+        elbow_yaw.append(geo.wrap_angle(yaw_twist[k] + w * plane))
+    r_e = mm(mm(r_d, _rotations("x", elbow_yaw)), _rotations("z", elbow_roll))
+    b_fa = mm(mm(mm(t_t, kp.aligned[_FOREARMS]), _N_UA_STACK), wrist_npose)
+    wrist = mm(r_e.transpose(0, 2, 1), b_fa)
+    for k in range(2):
+        s = 1.0 if k == 0 else -1.0
+        roll = line_roll[k] - s * ELBOW_OFFSET_ANGLE_RAD
+        wrist_yaw = geo.best_angle_about_x(wrist[k])
+        out.append((pitch[k], roll, elbow_yaw[k], elbow_roll[k], wrist_yaw))
+    return out
 
 
-def _hip_yaw_pitch(p: np.ndarray, thigh: np.ndarray, k: int) -> float:
-    g0, g1, g2 = (p.T @ thigh)[:, 1].tolist()
-    if k == 0:
-        return math.atan2(_SQRT2 * g0, g1 + g2)
-    return math.atan2(-_SQRT2 * g0, g1 - g2)
-
-
-def _leg(p: np.ndarray, kp: HumanKeypoints, k: int, hyp: float) -> tuple[float, ...]:
-    limbs = LIMBS[k]
-    r_a = _HIP_YAW_PITCH_ROTATIONS[k](hyp)
-    r_a_t, p_t = r_a.T, p.T
-    d = r_a_t @ _unit(p_t @ (kp.knee[k] - kp.hip[k]))
-    _, d1, d2 = d.tolist()
-    roll_dir = math.atan2(d1, -d2)
-    if abs(roll_dir) > math.pi / 2.0:  # the other solution, with the thigh flexed past 90 deg
-        roll_dir = geo.wrap_angle(roll_dir + math.pi)
-    _, g1, g2 = (r_a_t @ p_t @ kp.aligned[limbs.thigh][:, 1]).tolist()
-    roll_hinge = math.atan2(g2, g1)
-    w = geo.smoothstep(math.hypot(d1, d2), *_THIGH_HORIZONTAL_BLEND)
-    hip_roll = roll_hinge + w * geo.wrap_angle(roll_dir - roll_hinge)
-    r_roll = geo.rot_x(hip_roll)
-    d0, _, d2 = (r_roll.T @ d).tolist()
-    hip_pitch = math.atan2(-d0, -d2)
-    r_t = r_a @ r_roll @ geo.rot_y(hip_pitch)
-    u0, _, u2 = (r_t.T @ _unit(p_t @ (kp.ankle[k] - kp.knee[k]))).tolist()
-    knee = math.atan2(-u0, -u2)
-    m = (r_t @ geo.rot_y(knee)).T @ p_t @ kp.aligned[limbs.foot]
-    fx0, _, fx2 = m[:, 0].tolist()
-    ankle_pitch = math.atan2(-fx2, fx0)
-    ankle_roll = geo.best_angle_about_x(geo.rot_y(ankle_pitch).T @ m)
-    return hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll
+def _legs(p: np.ndarray, kp: HumanKeypoints) -> tuple[float, list[tuple[float, ...]]]:
+    """HipYawPitch (the mean of both legs' readings, before clipping) and HipRoll, HipPitch,
+    KneePitch, AnklePitch, AnkleRoll of the left and right leg (with HipYawPitch clipped to its
+    limits). The products of both legs are stacked, as in :func:`_arms`."""
+    mm = np.matmul
+    p_t = p.T
+    thighs = kp.aligned[_THIGHS]
+    (g0, g1, g2), (h0, h1, h2) = mm(p_t, thighs)[:, :, 1].tolist()
+    hyp = 0.5 * (math.atan2(_SQRT2 * g0, g1 + g2) + math.atan2(-_SQRT2 * h0, h1 - h2))
+    # np.clip on one float, without its call overhead (a NaN stays NaN, as with np.clip).
+    hyp_clipped = (
+        _HYP_MIN_RAD if hyp < _HYP_MIN_RAD else _HYP_MAX_RAD if hyp > _HYP_MAX_RAD else hyp
+    )
+    c, s = math.cos(hyp_clipped), math.sin(hyp_clipped)
+    r_a = c * _EYE + s * _HYP_CROSS + (1.0 - c) * _HYP_OUTER  # geo.AxisRotation's terms
+    r_a_t = r_a.transpose(0, 2, 1)
+    d = mm(r_a_t, _column(_units(mm(p_t, _column(kp.knee - kp.hip))[..., 0])))[..., 0]
+    hinge = mm(mm(r_a_t, p_t), thighs[:, :, 1:2])[..., 0].tolist()
+    hip_roll = []
+    for (_, d1, d2), (_, g1, g2) in zip(d.tolist(), hinge, strict=True):
+        roll_dir = math.atan2(d1, -d2)
+        if abs(roll_dir) > math.pi / 2.0:  # the other solution, with the thigh flexed past 90 deg
+            roll_dir = geo.wrap_angle(roll_dir + math.pi)
+        roll_hinge = math.atan2(g2, g1)
+        w = geo.smoothstep(math.hypot(d1, d2), *_THIGH_HORIZONTAL_BLEND)
+        hip_roll.append(roll_hinge + w * geo.wrap_angle(roll_dir - roll_hinge))
+    r_roll = _rotations("x", hip_roll)
+    in_plane = mm(r_roll.transpose(0, 2, 1), _column(d))[..., 0].tolist()
+    hip_pitch = [math.atan2(-d0, -d2) for d0, _, d2 in in_plane]
+    r_t = mm(mm(r_a, r_roll), _rotations("y", hip_pitch))
+    shank = _units(mm(p_t, _column(kp.ankle - kp.knee))[..., 0])
+    u = mm(r_t.transpose(0, 2, 1), _column(shank))[..., 0].tolist()
+    knee = [math.atan2(-u0, -u2) for u0, _, u2 in u]
+    m = mm(mm(mm(r_t, _rotations("y", knee)).transpose(0, 2, 1), p_t), kp.aligned[_FEET])
+    ankle_pitch = [math.atan2(-fx2, fx0) for fx0, _, fx2 in m[:, :, 0].tolist()]
+    ankle = mm(_rotations("y", ankle_pitch).transpose(0, 2, 1), m)
+    legs = [
+        (hip_roll[k], hip_pitch[k], knee[k], ankle_pitch[k], geo.best_angle_about_x(ankle[k]))
+        for k in range(2)
+    ]
+    return hyp, legs
 
 
 def map_joints(
@@ -259,18 +298,13 @@ def map_joints(
     q = [0.0] * nao.N_JOINTS  # filled as floats, made an array once
     q[_INDEX["HeadYaw"]], q[_INDEX["HeadPitch"]] = _head(t, kp.aligned[HEAD])
     wrist_npose = geo.rot_x(wrist_yaw_npose_rad)
-    for k in range(2):
-        for i, v in zip(_ARM_INDEX[k], _arm(t, kp, calib, k, wrist_npose), strict=True):
+    for k, angles in enumerate(_arms(t, kp, calib, wrist_npose)):
+        for i, v in zip(_ARM_INDEX[k], angles, strict=True):
             q[i] = v
-    hyp_each = [_hip_yaw_pitch(p, kp.aligned[LIMBS[k].thigh], k) for k in range(2)]
-    hyp = 0.5 * (hyp_each[0] + hyp_each[1])
-    # np.clip on one float, without its call overhead (a NaN stays NaN, as with np.clip).
-    hyp_clipped = (
-        _HYP_MIN_RAD if hyp < _HYP_MIN_RAD else _HYP_MAX_RAD if hyp > _HYP_MAX_RAD else hyp
-    )
+    hyp, legs = _legs(p, kp)
     for k, side in enumerate("LR"):
         q[_INDEX[side + "HipYawPitch"]] = hyp
-        for i, v in zip(_LEG_INDEX[k], _leg(p, kp, k, hyp_clipped), strict=True):
+        for i, v in zip(_LEG_INDEX[k], legs[k], strict=True):
             q[i] = v
     q = np.array(q)
     if previous_q_rad is not None:
