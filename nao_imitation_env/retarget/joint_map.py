@@ -173,14 +173,16 @@ def _elbow_corrections(calib: HumanCalibration) -> np.ndarray:
 
 
 def _units(v: np.ndarray) -> np.ndarray:
-    """:func:`geo.unit` of each row of ``v`` (k, 3), the same arithmetic row by row."""
-    n = [math.sqrt(float(row @ row)) for row in v]
-    return v / np.array([[x if x > 0.0 else 1.0] for x in n])
+    """:func:`geo.unit` of each row of ``v`` (k, 3): the squared norms as the same BLAS dot
+    products, row by row, in one stacked product."""
+    n = np.sqrt(np.matmul(v[:, None, :], v[:, :, None])[:, :, 0])
+    return v / np.where(n > 0.0, n, 1.0)
 
 
-def _rotations(axis: str, angles_rad: tuple[float, float]) -> np.ndarray:
+def _rotations(axis: str, angles_rad: list[float]) -> np.ndarray:
     """(2, 3, 3) ``geo.rot_<axis>`` of two angles."""
-    c0, s0, c1, s1 = (f(a) for a in angles_rad for f in (math.cos, math.sin))
+    a0, a1 = angles_rad
+    c0, s0, c1, s1 = math.cos(a0), math.sin(a0), math.cos(a1), math.sin(a1)
     if axis == "x":
         flat = [1.0, 0.0, 0.0, 0.0, c0, -s0, 0.0, s0, c0, 1.0, 0.0, 0.0, 0.0, c1, -s1, 0.0, s1, c1]
     elif axis == "y":
