@@ -107,22 +107,32 @@ def yaw_of(r: np.ndarray) -> float:
 
     Well defined unless the x axis is vertical; then the y axis is used (``atan2(-y_x, y_y)``).
     """
-    if math.hypot(r[0, 0], r[1, 0]) > 1e-6:
-        return math.atan2(r[1, 0], r[0, 0])
-    return math.atan2(-r[0, 1], r[1, 1])
+    (r00, r01, _), (r10, r11, _), _ = np.asarray(r).tolist()
+    if math.hypot(r00, r10) > 1e-6:
+        return math.atan2(r10, r00)
+    return math.atan2(-r01, r11)
 
 
 def rpy_from_matrix(r: np.ndarray) -> np.ndarray:
     """``(roll, pitch, yaw)`` with ``R = R_z(yaw) R_y(pitch) R_x(roll)``, pitch in [-pi/2, pi/2]."""
-    pitch = math.asin(max(-1.0, min(1.0, -float(r[2, 0]))))
-    roll = math.atan2(float(r[2, 1]), float(r[2, 2]))
-    yaw = math.atan2(float(r[1, 0]), float(r[0, 0]))
+    (r00, _, _), (r10, _, _), (r20, r21, r22) = np.asarray(r, dtype=float).tolist()
+    pitch = math.asin(max(-1.0, min(1.0, -r20)))
+    roll = math.atan2(r21, r22)
+    yaw = math.atan2(r10, r00)
     return np.array([roll, pitch, yaw])
 
 
 def matrix_from_rpy(rpy: np.ndarray) -> np.ndarray:
     """``R_z(yaw) R_y(pitch) R_x(roll)`` for ``rpy = (roll, pitch, yaw)``."""
-    return rot_z(float(rpy[2])) @ rot_y(float(rpy[1])) @ rot_x(float(rpy[0]))
+    roll, pitch, yaw = (float(a) for a in rpy)
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    # rot_z, rot_y and rot_x in one array: each is a C-contiguous (3, 3), multiplied as alone.
+    z, y, x = np.array(
+        [cy, -sy, 0.0, sy, cy, 0.0, 0.0, 0.0, 1.0, cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp,
+         1.0, 0.0, 0.0, 0.0, cr, -sr, 0.0, sr, cr]
+    ).reshape(3, 3, 3)  # fmt: skip
+    return z @ y @ x
 
 
 def angle_between(a: np.ndarray, b: np.ndarray) -> float:

@@ -16,6 +16,8 @@ other foot's nominal place at ``(0, -+2a, 0)``.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from nao_imitation_env.balance.phase import SupportPhase
@@ -28,9 +30,10 @@ from nao_imitation_env.retarget.keypoints import HumanKeypoints
 
 def foot_poses(kp: HumanKeypoints) -> tuple[np.ndarray, np.ndarray]:
     """Planar poses (3,) of the left and right foot (ankle xy, aligned-frame heading), world."""
-    return tuple(
-        np.array([kp.ankle[k][0], kp.ankle[k][1], yaw_of(kp.aligned[LIMBS[k].foot])])
-        for k in range(2)
+    (lx, ly, _), (rx, ry, _) = kp.ankle.tolist()
+    return (
+        np.array([lx, ly, yaw_of(kp.aligned[LIMBS[0].foot])]),
+        np.array([rx, ry, yaw_of(kp.aligned[LIMBS[1].foot])]),
     )
 
 
@@ -46,12 +49,24 @@ def human_support_frame(
         floor = calib.floor_z_world_m[1]
     else:
         floor = calib.floor_height_world_m
-    return pose, rot_z(float(pose[2])), np.array([pose[0], pose[1], floor])
+    x, y, yaw = pose.tolist()
+    return pose, rot_z(yaw), np.array([x, y, floor])
 
 
 def robot_soles(phase: SupportPhase, half_separation_m: float) -> np.ndarray:
-    """(2, 3) nominal robot sole points (left, right) in the robot's support frame."""
-    a = float(half_separation_m)
+    """(2, 3) nominal robot sole points (left, right) in the robot's support frame (read-only:
+    one array per phase and separation)."""
+    return _robot_soles(SupportPhase(phase), float(half_separation_m))
+
+
+@functools.lru_cache(maxsize=16)
+def _robot_soles(phase: SupportPhase, a: float) -> np.ndarray:
+    soles = _nominal_soles(phase, a)
+    soles.setflags(write=False)
+    return soles
+
+
+def _nominal_soles(phase: SupportPhase, a: float) -> np.ndarray:
     if phase == SupportPhase.LEFT:
         return np.array([[0.0, 0.0, 0.0], [0.0, -2.0 * a, 0.0]])
     if phase == SupportPhase.RIGHT:
