@@ -158,3 +158,40 @@ def test_support_phase_detector_speeds_equal_the_numpy_means_bit_for_bit(real_ta
             assert detector._speed.tobytes() == speed.tobytes(), (path.name, i)
             checked += 1
     assert checked > 1000
+
+
+def test_rotation_helpers_equal_the_direct_formulas_bit_for_bit(frames_and_calibrations):
+    """``matrix_from_rpy`` as ``R_z @ R_y @ R_x`` of three rotation arrays, ``rpy_from_matrix``
+    and ``yaw_of`` as numpy-indexed formulas, on the segment frames of the real takes."""
+    for _, calib, frames in frames_and_calibrations:
+        for frame in frames[::5]:
+            for r in human_keypoints(frame, calib).aligned:
+                rpy = geo.rpy_from_matrix(r)
+                expected = np.array(
+                    [
+                        math.atan2(float(r[2, 1]), float(r[2, 2])),
+                        math.asin(max(-1.0, min(1.0, -float(r[2, 0])))),
+                        math.atan2(float(r[1, 0]), float(r[0, 0])),
+                    ]
+                )
+                assert rpy.tobytes() == expected.tobytes()
+                direct = geo.rot_z(rpy[2]) @ geo.rot_y(rpy[1]) @ geo.rot_x(rpy[0])
+                assert geo.matrix_from_rpy(rpy).tobytes() == direct.tobytes()
+                assert geo.yaw_of(r) == math.atan2(r[1, 0], r[0, 0])
+
+
+def test_nominal_robot_soles_are_shared_read_only():
+    from nao_imitation_env.balance.phase import SupportPhase
+    from nao_imitation_env.retarget.support import robot_soles
+
+    a = 0.05
+    expected = {
+        SupportPhase.DOUBLE: [[0.0, a, 0.0], [0.0, -a, 0.0]],
+        SupportPhase.LEFT: [[0.0, 0.0, 0.0], [0.0, -2 * a, 0.0]],
+        SupportPhase.RIGHT: [[0.0, 2 * a, 0.0], [0.0, 0.0, 0.0]],
+    }
+    for phase, soles in expected.items():
+        got = robot_soles(phase, a)
+        assert got.tolist() == soles
+        with pytest.raises(ValueError):
+            got[0, 0] = 1.0  # shared by every frame: nobody may change it
