@@ -19,7 +19,7 @@ def as_pose(pose: np.ndarray, name: str = "pose") -> np.ndarray:
     arr = np.asarray(pose, dtype=float)
     if arr.shape != (3,):
         raise BalanceInputError(f"{name} must be (x_m, y_m, yaw_rad), shape (3,), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise BalanceInputError(f"{name} must be finite, got {arr.tolist()}")
     return arr
 
@@ -88,5 +88,6 @@ def support_frame_pose(
         return left.copy()
     if phase == SupportPhase.RIGHT:
         return right.copy()
-    yaw = math.atan2(math.sin(left[2]) + math.sin(right[2]), math.cos(left[2]) + math.cos(right[2]))
-    return np.array([(left[0] + right[0]) / 2.0, (left[1] + right[1]) / 2.0, yaw])
+    (lx, ly, lyaw), (rx, ry, ryaw) = left.tolist(), right.tolist()
+    yaw = math.atan2(math.sin(lyaw) + math.sin(ryaw), math.cos(lyaw) + math.cos(ryaw))
+    return np.array([(lx + rx) / 2.0, (ly + ry) / 2.0, yaw])
