@@ -106,6 +106,9 @@ _UPPER_ARMS = np.array([m.upper_arm for m in LIMBS])
 _FOREARMS = np.array([m.forearm for m in LIMBS])
 _THIGHS = np.array([m.thigh for m in LIMBS])
 _FEET = np.array([m.foot for m in LIMBS])
+#: Frames of :func:`_limb_products`' directions, and the segments of its first products.
+_DIRECTION_FRAMES = np.array([TORSO, TORSO, PELVIS, PELVIS, PELVIS, PELVIS])
+_FIRST_PRODUCTS = np.concatenate((_FOREARMS, _THIGHS))
 
 _INDEX = {name: i for i, name in enumerate(nao.JOINT_NAMES)}
 #: Indices in ``q`` of the values :func:`_arms` and :func:`_legs` return, left and right.
@@ -197,25 +200,41 @@ def _column(v: np.ndarray) -> np.ndarray:
     return v[:, :, None]
 
 
+def _limb_products(kp: HumanKeypoints) -> tuple[np.ndarray, np.ndarray]:
+    """What :func:`_arms` and :func:`_legs` start from, in two stacked products: (8, 3) unit
+    directions (rows: upper arms in the T8 frame, thighs and shanks in the pelvis frame,
+    forearms in the world, each left then right) and (4, 3, 3) ``F_T8^T F_ForeArm`` and
+    ``F_P^T F_thigh`` (left, right each)."""
+    mm = np.matmul
+    frames_t = kp.aligned[_DIRECTION_FRAMES].transpose(0, 2, 1)
+    segments = np.concatenate((kp.elbow - kp.shoulder, kp.knee - kp.hip, kp.ankle - kp.knee))
+    in_parent = mm(frames_t, _column(segments))[..., 0]
+    units = _units(np.concatenate((in_parent, kp.wrist - kp.elbow)))
+    return units, mm(frames_t[:4], kp.aligned[_FIRST_PRODUCTS])
+
+
 def _arms(
-    t: np.ndarray, kp: HumanKeypoints, calib: HumanCalibration, wrist_npose: np.ndarray
+    t: np.ndarray,
+    kp: HumanKeypoints,
+    calib: HumanCalibration,
+    wrist_npose: np.ndarray,
+    limbs: tuple[np.ndarray, np.ndarray],
 ) -> list[tuple[float, float, float, float, float]]:
     """ShoulderPitch, ShoulderRoll, ElbowYaw, ElbowRoll, WristYaw of the left and right arm;
-    ``wrist_npose`` is ``R_x(wrist_yaw_npose_rad)``. The products of both arms are stacked
-    (each matrix of a stack is multiplied by the same BLAS call as alone)."""
+    ``wrist_npose`` is ``R_x(wrist_yaw_npose_rad)``, ``limbs`` :func:`_limb_products`. The
+    products of both arms are stacked (each matrix of a stack is multiplied by the same BLAS
+    call as alone)."""
     t_t = t.T
     mm = np.matmul
-    d = _units(mm(t_t, _column(kp.elbow - kp.shoulder))[..., 0]).tolist()
+    units, first = limbs
+    d = units[0:2].tolist()
     line_roll = [math.asin(max(-1.0, min(1.0, dk[1]))) for dk in d]
     pitch = [math.atan2(-dk[2], dk[0]) for dk in d]
     r_d = mm(_rotations("y", pitch), _rotations("z", line_roll))
     f_ua = kp.aligned[_UPPER_ARMS]
     twist = mm(mm(mm(r_d.transpose(0, 2, 1), t_t), f_ua), _N_UA_STACK)
     yaw_twist = [geo.best_angle_about_x(m) for m in twist]
-    e_h = mm(
-        mm(_elbow_corrections(calib), f_ua.transpose(0, 2, 1)),
-        _column(_units(kp.wrist - kp.elbow)),
-    )
+    e_h = mm(mm(_elbow_corrections(calib), f_ua.transpose(0, 2, 1)), _column(units[6:8]))
     e = mm(_N_UA_STACK.transpose(0, 2, 1), e_h)[..., 0].tolist()
     out, elbow_yaw, elbow_roll = [], [], []
     for k, (e0, e1, e2) in enumerate(e):
@@ -228,7 +247,7 @@ def _arms(
         elbow_roll.append((1.0 - w) * math.atan2(e1, e0) - w * s * bend)
         elbow_yaw.append(geo.wrap_angle(yaw_twist[k] + w * plane))
     r_e = mm(mm(r_d, _rotations("x", elbow_yaw)), _rotations("z", elbow_roll))
-    b_fa = mm(mm(mm(t_t, kp.aligned[_FOREARMS]), _N_UA_STACK), wrist_npose)
+    b_fa = mm(mm(first[0:2], _N_UA_STACK), wrist_npose)
     wrist = mm(r_e.transpose(0, 2, 1), b_fa)
     for k in range(2):
         s = 1.0 if k == 0 else -1.0
@@ -238,14 +257,18 @@ def _arms(
     return out
 
 
-def _legs(p: np.ndarray, kp: HumanKeypoints) -> tuple[float, list[tuple[float, ...]]]:
+def _legs(
+    p: np.ndarray, kp: HumanKeypoints, limbs: tuple[np.ndarray, np.ndarray]
+) -> tuple[float, list[tuple[float, ...]]]:
     """HipYawPitch (the mean of both legs' readings, before clipping) and HipRoll, HipPitch,
     KneePitch, AnklePitch, AnkleRoll of the left and right leg (with HipYawPitch clipped to its
-    limits). The products of both legs are stacked, as in :func:`_arms`."""
+    limits); ``limbs`` :func:`_limb_products`. The products of both legs are stacked, as in
+    :func:`_arms`."""
     mm = np.matmul
     p_t = p.T
+    units, first = limbs
     thighs = kp.aligned[_THIGHS]
-    (g0, g1, g2), (h0, h1, h2) = mm(p_t, thighs)[:, :, 1].tolist()
+    (g0, g1, g2), (h0, h1, h2) = first[2:4, :, 1].tolist()
     hyp = 0.5 * (math.atan2(_SQRT2 * g0, g1 + g2) + math.atan2(-_SQRT2 * h0, h1 - h2))
     # np.clip on one float, without its call overhead (a NaN stays NaN, as with np.clip).
     hyp_clipped = (
@@ -254,7 +277,7 @@ def _legs(p: np.ndarray, kp: HumanKeypoints) -> tuple[float, list[tuple[float, .
     c, s = math.cos(hyp_clipped), math.sin(hyp_clipped)
     r_a = c * _EYE + s * _HYP_CROSS + (1.0 - c) * _HYP_OUTER  # geo.AxisRotation's terms
     r_a_t = r_a.transpose(0, 2, 1)
-    d = mm(r_a_t, _column(_units(mm(p_t, _column(kp.knee - kp.hip))[..., 0])))[..., 0]
+    d = mm(r_a_t, _column(units[2:4]))[..., 0]
     hinge = mm(mm(r_a_t, p_t), thighs[:, :, 1:2])[..., 0].tolist()
     hip_roll = []
     for (_, d1, d2), (_, g1, g2) in zip(d.tolist(), hinge, strict=True):
@@ -268,8 +291,7 @@ def _legs(p: np.ndarray, kp: HumanKeypoints) -> tuple[float, list[tuple[float, .
     in_plane = mm(r_roll.transpose(0, 2, 1), _column(d))[..., 0].tolist()
     hip_pitch = [math.atan2(-d0, -d2) for d0, _, d2 in in_plane]
     r_t = mm(mm(r_a, r_roll), _rotations("y", hip_pitch))
-    shank = _units(mm(p_t, _column(kp.ankle - kp.knee))[..., 0])
-    u = mm(r_t.transpose(0, 2, 1), _column(shank))[..., 0].tolist()
+    u = mm(r_t.transpose(0, 2, 1), _column(units[4:6]))[..., 0].tolist()
     knee = [math.atan2(-u0, -u2) for u0, _, u2 in u]
     m = mm(mm(mm(r_t, _rotations("y", knee)).transpose(0, 2, 1), p_t), kp.aligned[_FEET])
     ankle_pitch = [math.atan2(-fx2, fx0) for fx0, _, fx2 in m[:, :, 0].tolist()]
@@ -300,10 +322,11 @@ def map_joints(
     q = [0.0] * nao.N_JOINTS  # filled as floats, made an array once
     q[_INDEX["HeadYaw"]], q[_INDEX["HeadPitch"]] = _head(t, kp.aligned[HEAD])
     wrist_npose = geo.rot_x(wrist_yaw_npose_rad)
-    for k, angles in enumerate(_arms(t, kp, calib, wrist_npose)):
+    limbs = _limb_products(kp)
+    for k, angles in enumerate(_arms(t, kp, calib, wrist_npose, limbs)):
         for i, v in zip(_ARM_INDEX[k], angles, strict=True):
             q[i] = v
-    hyp, legs = _legs(p, kp)
+    hyp, legs = _legs(p, kp, limbs)
     for k, side in enumerate("LR"):
         q[_INDEX[side + "HipYawPitch"]] = hyp
         for i, v in zip(_LEG_INDEX[k], legs[k], strict=True):
