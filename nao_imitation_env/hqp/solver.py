@@ -208,7 +208,7 @@ class HierarchicalQP:
         self._identity = np.eye(nv)
         self._v_start = np.zeros(nv)
         self.last_result: SolveResult | None = None
-        self._prepared_q: np.ndarray | None = None  # the q of the bounds and prepared rows
+        self._prepared_q: np.ndarray | None = None  # the q of the prepared rows
 
     @property
     def box_indices(self) -> np.ndarray:
@@ -227,6 +227,7 @@ class HierarchicalQP:
         if not self._prepared_for(q):
             self.prepare(q)
         self._prepared_q = None
+        self._update_bounds()  # here, not in prepare: a caller may scale a box in between
         v = self._v_start.copy()
         basis = self._identity
         nb = len(self._box_idx)
@@ -257,24 +258,22 @@ class HierarchicalQP:
         return result
 
     def prepare(self, q: np.ndarray) -> None:
-        """The part of :meth:`solve` that depends on ``q`` (nq,) alone: the kinematics, the
-        hard bounds of the level-0 boxes and the rows of the configuration-only constraints
-        (``Constraint.configuration_only``, e.g. self-collision). A following ``solve(q)`` at
-        the same ``q`` starts from them (change no box in between); ``solve`` prepares itself
-        otherwise.
+        """The part of :meth:`solve` that depends on ``q`` (nq,) alone: the kinematics and the
+        rows of the configuration-only constraints (``Constraint.configuration_only``, e.g.
+        self-collision). A following ``solve(q)`` at the same ``q`` starts from them; ``solve``
+        prepares itself otherwise.
 
         Raises:
             HqpError: ``q`` has the wrong shape or non-finite entries.
         """
         self._prepared_q = None
         self.state.update(q)
-        self._update_bounds()
         for stack in self._stacks:
             stack.prepare(self.state, self.dt)
         self._prepared_q = self.state.q.copy()
 
     def _prepared_for(self, q: np.ndarray) -> bool:
-        """True if the bounds and prepared rows are those of ``q`` and the kinematics still are."""
+        """True if the prepared rows are those of ``q`` and the kinematics still are."""
         prepared = self._prepared_q
         return (
             prepared is not None and np.array_equal(q, prepared) and np.array_equal(q, self.state.q)

@@ -87,6 +87,10 @@ _SQRT2 = math.sqrt(2.0)
 #: HipYawPitch axes, left and right (Aldebaran).
 HIP_YAW_PITCH_AXES = (np.array([0.0, 1.0, -1.0]) / _SQRT2, np.array([0.0, 1.0, 1.0]) / _SQRT2)
 _HIP_YAW_PITCH_ROTATIONS = tuple(geo.AxisRotation(a) for a in HIP_YAW_PITCH_AXES)
+#: Their angle-free Rodrigues terms, stacked (left, right).
+_HYP_CROSS = np.array([r.cross for r in _HIP_YAW_PITCH_ROTATIONS])
+_HYP_OUTER = np.array([r.outer for r in _HIP_YAW_PITCH_ROTATIONS])
+_EYE = np.eye(3)
 #: Angle of NAO's shoulder->elbow line from the upper-arm (LBicep) x axis, left arm.
 ELBOW_OFFSET_ANGLE_RAD = math.atan2(nao.ELBOW_OFFSET_Y_M, nao.UPPER_ARM_LENGTH_M)
 
@@ -97,9 +101,17 @@ ELBOW_PLANE_COS = (-0.6, -0.2)
 
 #: NAO's upper-arm frames (after ElbowYaw) in the human N-pose, left and right.
 _N_UA = tuple(geo.rot_y(math.pi / 2.0) @ geo.rot_x(-s * math.pi / 2.0) for s in (1.0, -1.0))
+_N_UA_STACK = np.array(_N_UA)
+_UPPER_ARMS = np.array([m.upper_arm for m in LIMBS])
+_FOREARMS = np.array([m.forearm for m in LIMBS])
+_THIGHS = np.array([m.thigh for m in LIMBS])
+_FEET = np.array([m.foot for m in LIMBS])
+#: Frames of :func:`_limb_products`' directions, and the segments of its first products.
+_DIRECTION_FRAMES = np.array([TORSO, TORSO, PELVIS, PELVIS, PELVIS, PELVIS])
+_FIRST_PRODUCTS = np.concatenate((_FOREARMS, _THIGHS))
 
 _INDEX = {name: i for i, name in enumerate(nao.JOINT_NAMES)}
-#: Indices in ``q`` of the values :func:`_arm` and :func:`_leg` return, left and right.
+#: Indices in ``q`` of the values :func:`_arms` and :func:`_legs` return, left and right.
 _ARM_INDEX = tuple(
     tuple(
         _INDEX[side + n]
@@ -140,16 +152,8 @@ class JointMapping:
 
 
 def _head(t: np.ndarray, head: np.ndarray) -> tuple[float, float]:
-    f = (t.T @ head)[:, 0]
-    return math.atan2(f[1], f[0]), math.atan2(-f[2], math.hypot(f[0], f[1]))
-
-
-@functools.lru_cache(maxsize=64)
-def _elbow_correction_cached(reference_dir: tuple[float, float, float]) -> np.ndarray:
-    """:func:`_elbow_correction`, once per calibration direction (read-only result)."""
-    c = _elbow_correction(np.array(reference_dir))
-    c.setflags(write=False)
-    return c
+    f0, f1, f2 = (t.T @ head)[:, 0].tolist()
+    return math.atan2(f1, f0), math.atan2(-f2, math.hypot(f0, f1))
 
 
 def _elbow_correction(reference_dir: np.ndarray) -> np.ndarray:
@@ -162,70 +166,141 @@ def _elbow_correction(reference_dir: np.ndarray) -> np.ndarray:
     return geo.rot_axis(axis / n, math.atan2(n, float(reference_dir @ down)))
 
 
-def _arm(
-    t: np.ndarray, kp: HumanKeypoints, calib: HumanCalibration, k: int, wrist_npose: np.ndarray
-) -> tuple[float, float, float, float, float]:
-    """ShoulderPitch, ShoulderRoll, ElbowYaw, ElbowRoll, WristYaw of arm ``k``; ``wrist_npose``
-    is ``R_x(wrist_yaw_npose_rad)``."""
-    s = 1.0 if k == 0 else -1.0
-    limbs = LIMBS[k]
-    beta = s * ELBOW_OFFSET_ANGLE_RAD
-    d = geo.unit(t.T @ (kp.elbow[k] - kp.shoulder[k]))
-    line_roll = math.asin(max(-1.0, min(1.0, float(d[1]))))
-    pitch = math.atan2(-d[2], d[0])
-    roll = line_roll - beta
-    r_d = geo.rot_y(pitch) @ geo.rot_z(line_roll)
-    n_ua = _N_UA[k]
-    f_ua = kp.aligned[limbs.upper_arm]
-    yaw_twist = geo.best_angle_about_x(r_d.T @ t.T @ f_ua @ n_ua)
-    e_h = (
-        _elbow_correction_cached(tuple(calib.forearm_in_upper_arm[k]))
-        @ f_ua.T
-        @ geo.unit(kp.wrist[k] - kp.elbow[k])
+@functools.lru_cache(maxsize=16)
+def _elbow_corrections(calib: HumanCalibration) -> np.ndarray:
+    """(2, 3, 3) :func:`_elbow_correction` of both arms of ``calib`` (identity-keyed: a
+    calibration is immutable; read-only result)."""
+    c = np.array([_elbow_correction(np.array(v)) for v in calib.forearm_in_upper_arm])
+    c.setflags(write=False)
+    return c
+
+
+def _units(v: np.ndarray) -> np.ndarray:
+    """:func:`geo.unit` of each row of ``v`` (k, 3): the squared norms as the same BLAS dot
+    products, row by row, in one stacked product."""
+    n = np.sqrt(np.matmul(v[:, None, :], v[:, :, None])[:, :, 0])
+    return v / np.where(n > 0.0, n, 1.0)
+
+
+def _rotations(axis: str, angles_rad: list[float]) -> np.ndarray:
+    """(2, 3, 3) ``geo.rot_<axis>`` of two angles."""
+    a0, a1 = angles_rad
+    c0, s0, c1, s1 = math.cos(a0), math.sin(a0), math.cos(a1), math.sin(a1)
+    if axis == "x":
+        flat = [1.0, 0.0, 0.0, 0.0, c0, -s0, 0.0, s0, c0, 1.0, 0.0, 0.0, 0.0, c1, -s1, 0.0, s1, c1]
+    elif axis == "y":
+        flat = [c0, 0.0, s0, 0.0, 1.0, 0.0, -s0, 0.0, c0, c1, 0.0, s1, 0.0, 1.0, 0.0, -s1, 0.0, c1]
+    else:
+        flat = [c0, -s0, 0.0, s0, c0, 0.0, 0.0, 0.0, 1.0, c1, -s1, 0.0, s1, c1, 0.0, 0.0, 0.0, 1.0]
+    return np.array(flat).reshape(2, 3, 3)
+
+
+def _column(v: np.ndarray) -> np.ndarray:
+    """(k, 3, 1) the rows of ``v`` (k, 3) as columns, for stacked matrix-vector products."""
+    return v[:, :, None]
+
+
+def _limb_products(kp: HumanKeypoints) -> tuple[np.ndarray, np.ndarray]:
+    """What :func:`_arms` and :func:`_legs` start from, in two stacked products: (8, 3) unit
+    directions (rows: upper arms in the T8 frame, thighs and shanks in the pelvis frame,
+    forearms in the world, each left then right) and (4, 3, 3) ``F_T8^T F_ForeArm`` and
+    ``F_P^T F_thigh`` (left, right each)."""
+    mm = np.matmul
+    frames_t = kp.aligned[_DIRECTION_FRAMES].transpose(0, 2, 1)
+    segments = np.concatenate((kp.elbow - kp.shoulder, kp.knee - kp.hip, kp.ankle - kp.knee))
+    in_parent = mm(frames_t, _column(segments))[..., 0]
+    units = _units(np.concatenate((in_parent, kp.wrist - kp.elbow)))
+    return units, mm(frames_t[:4], kp.aligned[_FIRST_PRODUCTS])
+
+
+def _arms(
+    t: np.ndarray,
+    kp: HumanKeypoints,
+    calib: HumanCalibration,
+    wrist_npose: np.ndarray,
+    limbs: tuple[np.ndarray, np.ndarray],
+) -> list[tuple[float, float, float, float, float]]:
+    """ShoulderPitch, ShoulderRoll, ElbowYaw, ElbowRoll, WristYaw of the left and right arm;
+    ``wrist_npose`` is ``R_x(wrist_yaw_npose_rad)``, ``limbs`` :func:`_limb_products`. The
+    products of both arms are stacked (each matrix of a stack is multiplied by the same BLAS
+    call as alone)."""
+    t_t = t.T
+    mm = np.matmul
+    units, first = limbs
+    d = units[0:2].tolist()
+    line_roll = [math.asin(max(-1.0, min(1.0, dk[1]))) for dk in d]
+    pitch = [math.atan2(-dk[2], dk[0]) for dk in d]
+    r_d = mm(_rotations("y", pitch), _rotations("z", line_roll))
+    f_ua = kp.aligned[_UPPER_ARMS]
+    twist = mm(mm(mm(r_d.transpose(0, 2, 1), t_t), f_ua), _N_UA_STACK)
+    yaw_twist = [geo.best_angle_about_x(m) for m in twist]
+    e_h = mm(mm(_elbow_corrections(calib), f_ua.transpose(0, 2, 1)), _column(units[6:8]))
+    e = mm(_N_UA_STACK.transpose(0, 2, 1), e_h)[..., 0].tolist()
+    out, elbow_yaw, elbow_roll = [], [], []
+    for k, (e0, e1, e2) in enumerate(e):
+        s = 1.0 if k == 0 else -1.0
+        bend = math.acos(max(-1.0, min(1.0, e0)))
+        plane = math.atan2(-s * e2, -s * e1)
+        w = geo.smoothstep(bend, *ELBOW_BEND_PLANE_RAD) * geo.smoothstep(
+            math.cos(plane), *ELBOW_PLANE_COS
+        )
+        elbow_roll.append((1.0 - w) * math.atan2(e1, e0) - w * s * bend)
+        elbow_yaw.append(geo.wrap_angle(yaw_twist[k] + w * plane))
+    r_e = mm(mm(r_d, _rotations("x", elbow_yaw)), _rotations("z", elbow_roll))
+    b_fa = mm(mm(first[0:2], _N_UA_STACK), wrist_npose)
+    wrist = mm(r_e.transpose(0, 2, 1), b_fa)
+    for k in range(2):
+        s = 1.0 if k == 0 else -1.0
+        roll = line_roll[k] - s * ELBOW_OFFSET_ANGLE_RAD
+        wrist_yaw = geo.best_angle_about_x(wrist[k])
+        out.append((pitch[k], roll, elbow_yaw[k], elbow_roll[k], wrist_yaw))
+    return out
+
+
+def _legs(
+    p: np.ndarray, kp: HumanKeypoints, limbs: tuple[np.ndarray, np.ndarray]
+) -> tuple[float, list[tuple[float, ...]]]:
+    """HipYawPitch (the mean of both legs' readings, before clipping) and HipRoll, HipPitch,
+    KneePitch, AnklePitch, AnkleRoll of the left and right leg (with HipYawPitch clipped to its
+    limits); ``limbs`` :func:`_limb_products`. The products of both legs are stacked, as in
+    :func:`_arms`."""
+    mm = np.matmul
+    p_t = p.T
+    units, first = limbs
+    thighs = kp.aligned[_THIGHS]
+    (g0, g1, g2), (h0, h1, h2) = first[2:4, :, 1].tolist()
+    hyp = 0.5 * (math.atan2(_SQRT2 * g0, g1 + g2) + math.atan2(-_SQRT2 * h0, h1 - h2))
+    # np.clip on one float, without its call overhead (a NaN stays NaN, as with np.clip).
+    hyp_clipped = (
+        _HYP_MIN_RAD if hyp < _HYP_MIN_RAD else _HYP_MAX_RAD if hyp > _HYP_MAX_RAD else hyp
     )
-    e = n_ua.T @ e_h
-    bend = math.acos(max(-1.0, min(1.0, float(e[0]))))
-    plane = math.atan2(-s * e[2], -s * e[1])
-    w = geo.smoothstep(bend, *ELBOW_BEND_PLANE_RAD) * geo.smoothstep(
-        math.cos(plane), *ELBOW_PLANE_COS
-    )
-    elbow_roll = (1.0 - w) * math.atan2(float(e[1]), float(e[0])) - w * s * bend
-    elbow_yaw = geo.wrap_angle(yaw_twist + w * plane)
-    r_e = r_d @ geo.rot_x(elbow_yaw) @ geo.rot_z(elbow_roll)
-    b_fa = t.T @ kp.aligned[limbs.forearm] @ n_ua @ wrist_npose
-    wrist_yaw = geo.best_angle_about_x(r_e.T @ b_fa)
-    return pitch, roll, elbow_yaw, elbow_roll, wrist_yaw
-
-
-def _hip_yaw_pitch(p: np.ndarray, thigh: np.ndarray, k: int) -> float:
-    g = (p.T @ thigh)[:, 1]
-    if k == 0:
-        return math.atan2(_SQRT2 * g[0], g[1] + g[2])
-    return math.atan2(-_SQRT2 * g[0], g[1] - g[2])
-
-
-def _leg(p: np.ndarray, kp: HumanKeypoints, k: int, hyp: float) -> tuple[float, ...]:
-    limbs = LIMBS[k]
-    r_a = _HIP_YAW_PITCH_ROTATIONS[k](hyp)
-    d = r_a.T @ geo.unit(p.T @ (kp.knee[k] - kp.hip[k]))
-    roll_dir = math.atan2(d[1], -d[2])
-    if abs(roll_dir) > math.pi / 2.0:  # the other solution, with the thigh flexed past 90 deg
-        roll_dir = geo.wrap_angle(roll_dir + math.pi)
-    g = r_a.T @ p.T @ kp.aligned[limbs.thigh][:, 1]
-    roll_hinge = math.atan2(g[2], g[1])
-    w = geo.smoothstep(math.hypot(d[1], d[2]), *_THIGH_HORIZONTAL_BLEND)
-    hip_roll = roll_hinge + w * geo.wrap_angle(roll_dir - roll_hinge)
-    r_roll = geo.rot_x(hip_roll)
-    d = r_roll.T @ d
-    hip_pitch = math.atan2(-d[0], -d[2])
-    r_t = r_a @ r_roll @ geo.rot_y(hip_pitch)
-    u = r_t.T @ geo.unit(p.T @ (kp.ankle[k] - kp.knee[k]))
-    knee = math.atan2(-u[0], -u[2])
-    m = (r_t @ geo.rot_y(knee)).T @ p.T @ kp.aligned[limbs.foot]
-    fx = m[:, 0]
-    ankle_pitch = math.atan2(-fx[2], fx[0])
-    ankle_roll = geo.best_angle_about_x(geo.rot_y(ankle_pitch).T @ m)
-    return hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll
+    c, s = math.cos(hyp_clipped), math.sin(hyp_clipped)
+    r_a = c * _EYE + s * _HYP_CROSS + (1.0 - c) * _HYP_OUTER  # geo.AxisRotation's terms
+    r_a_t = r_a.transpose(0, 2, 1)
+    d = mm(r_a_t, _column(units[2:4]))[..., 0]
+    hinge = mm(mm(r_a_t, p_t), thighs[:, :, 1:2])[..., 0].tolist()
+    hip_roll = []
+    for (_, d1, d2), (_, g1, g2) in zip(d.tolist(), hinge, strict=True):
+        roll_dir = math.atan2(d1, -d2)
+        if abs(roll_dir) > math.pi / 2.0:  # the other solution, with the thigh flexed past 90 deg
+            roll_dir = geo.wrap_angle(roll_dir + math.pi)
+        roll_hinge = math.atan2(g2, g1)
+        w = geo.smoothstep(math.hypot(d1, d2), *_THIGH_HORIZONTAL_BLEND)
+        hip_roll.append(roll_hinge + w * geo.wrap_angle(roll_dir - roll_hinge))
+    r_roll = _rotations("x", hip_roll)
+    in_plane = mm(r_roll.transpose(0, 2, 1), _column(d))[..., 0].tolist()
+    hip_pitch = [math.atan2(-d0, -d2) for d0, _, d2 in in_plane]
+    r_t = mm(mm(r_a, r_roll), _rotations("y", hip_pitch))
+    u = mm(r_t.transpose(0, 2, 1), _column(units[4:6]))[..., 0].tolist()
+    knee = [math.atan2(-u0, -u2) for u0, _, u2 in u]
+    m = mm(mm(mm(r_t, _rotations("y", knee)).transpose(0, 2, 1), p_t), kp.aligned[_FEET])
+    ankle_pitch = [math.atan2(-fx2, fx0) for fx0, _, fx2 in m[:, :, 0].tolist()]
+    ankle = mm(_rotations("y", ankle_pitch).transpose(0, 2, 1), m)
+    legs = [
+        (hip_roll[k], hip_pitch[k], knee[k], ankle_pitch[k], geo.best_angle_about_x(ankle[k]))
+        for k in range(2)
+    ]
+    return hyp, legs
 
 
 def map_joints(
@@ -247,22 +322,19 @@ def map_joints(
     q = [0.0] * nao.N_JOINTS  # filled as floats, made an array once
     q[_INDEX["HeadYaw"]], q[_INDEX["HeadPitch"]] = _head(t, kp.aligned[HEAD])
     wrist_npose = geo.rot_x(wrist_yaw_npose_rad)
-    for k in range(2):
-        for i, v in zip(_ARM_INDEX[k], _arm(t, kp, calib, k, wrist_npose), strict=True):
+    limbs = _limb_products(kp)
+    for k, angles in enumerate(_arms(t, kp, calib, wrist_npose, limbs)):
+        for i, v in zip(_ARM_INDEX[k], angles, strict=True):
             q[i] = v
-    hyp_each = [_hip_yaw_pitch(p, kp.aligned[LIMBS[k].thigh], k) for k in range(2)]
-    hyp = 0.5 * (hyp_each[0] + hyp_each[1])
-    # np.clip on one float, without its call overhead (a NaN stays NaN, as with np.clip).
-    hyp_clipped = (
-        _HYP_MIN_RAD if hyp < _HYP_MIN_RAD else _HYP_MAX_RAD if hyp > _HYP_MAX_RAD else hyp
-    )
+    hyp, legs = _legs(p, kp, limbs)
     for k, side in enumerate("LR"):
         q[_INDEX[side + "HipYawPitch"]] = hyp
-        for i, v in zip(_LEG_INDEX[k], _leg(p, kp, k, hyp_clipped), strict=True):
+        for i, v in zip(_LEG_INDEX[k], legs[k], strict=True):
             q[i] = v
     q = np.array(q)
     if previous_q_rad is not None:
         prev = np.asarray(previous_q_rad, dtype=float)[_WRAPPING]
         q[_WRAPPING] = prev + geo.wrap_angle_array(q[_WRAPPING] - prev)
-    clipped = np.clip(q, nao.Q_MIN_RAD, nao.Q_MAX_RAD)
+    # np.clip's arithmetic (no limit is zero, so no signed-zero tie) without its wrapper.
+    clipped = np.minimum(np.maximum(q, nao.Q_MIN_RAD), nao.Q_MAX_RAD)
     return JointMapping(q_rad=clipped, q_unclipped_rad=q)
