@@ -3,19 +3,20 @@
 Run from the project root::
 
     python benchmarks/bench_realtime.py [--seconds 60] [--rate 50] [--stream-rate 240]
-        [--take TAKE.mvnx] [--no-wait]
+        [--take TAKE.mvnx] [--no-wait] [--tick-margin-ms MS]
 
 Processes: ``nao-imitate stream TAKE --loop --hold 2.5 [--rate HZ]`` plays MVN Analyze (UDP; at
 the take's rate, 60 Hz as Awinda, or resampled, 240 Hz as an MVN Link suit), this process runs
 the real-time loop (listener -> controller -> NaoqiTransport), ``nao-imitate standin`` is the
 robot (libqi, MuJoCo). ``--no-wait``: the ticks take the newest pose at once instead of waiting
-for the next one. Printed: tick time (compute per tick, without its waits) and when the tick's
-work ended after its due time; latency (command handed to the transport minus the arrival of
-the datagram whose pose it used) and its parts: before the tick was ready for the pose (the
-pose waiting for a tick and its sensor read), from the pose to the loop taking it, and the
-controller; median, p99 and max, and the deadline misses; beside them the blocking
-``setAngles`` round trip of 24 joints to the same stand-in, measured in the same run
-(``bench_naoqi.measure``).
+for the next one; ``--tick-margin-ms``: the margin a waiting tick's work keeps before the next
+tick (``LoopConfig.tick_margin_s``). Printed: tick time (compute per tick, without its waits)
+and when the tick's work ended after its due time; latency (command handed to the transport
+minus the arrival of the datagram whose pose it used) and its parts: before the tick was ready
+for the pose (the pose waiting for a tick and its sensor read), from the pose to the loop
+taking it, and the controller (its thread's CPU time and time preempted); median, p99 and max,
+and the deadline misses; beside them the blocking ``setAngles`` round trip of 24 joints to the
+same stand-in, measured in the same run (``bench_naoqi.measure``).
 """
 
 from __future__ import annotations
@@ -52,6 +53,9 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=1000, help="baseline round trips")
     parser.add_argument("--stream-rate", type=float, default=None, help="stream --rate HZ")
     parser.add_argument("--no-wait", action="store_true", help="take the newest pose at once")
+    parser.add_argument(
+        "--tick-margin-ms", type=float, default=None, help="LoopConfig.tick_margin_s, in ms"
+    )
     args = parser.parse_args()
 
     robot = StandinProcess().start()
@@ -69,8 +73,9 @@ def main() -> None:
              "--hold", "2.5", *rate, "--to", f"127.0.0.1:{source.address[1]}"],
             env=env, stderr=subprocess.DEVNULL,
         )  # fmt: skip
-        controller = Controller(nao, ControllerConfig(control_rate_hz=args.rate))
-        config = LoopConfig(duration_s=args.seconds, wait_for_pose=not args.no_wait)
+        controller = ThreadTimedController(nao, ControllerConfig(control_rate_hz=args.rate))
+        margin = {} if args.tick_margin_ms is None else {"tick_margin_s": args.tick_margin_ms / 1e3}
+        config = LoopConfig(duration_s=args.seconds, wait_for_pose=not args.no_wait, **margin)
         counted = []  # the ticks that counted a latency
 
         def keep(loop: RealtimeLoop) -> None:
@@ -110,6 +115,11 @@ def main() -> None:
         ("  pose before the tick was ready for it", parts[:, 0]),
         ("  pose ready -> loop has it", parts[:, 1]),
         ("  controller (loop has it -> command)", parts[:, 2]),
+        ("    of it on the CPU (the thread's time)", np.array(controller.cpu_s) * 1e3),
+        (
+            "    of it waiting for a CPU (run queue)",
+            np.array(controller.run_queue_s or [np.nan]) * 1e3,
+        ),
         ("robot state read -> pose taken", parts[:, 3]),
         ("baseline: setAngles 24 joints, blocking", baseline),
     ):
@@ -124,6 +134,34 @@ def main() -> None:
     print(
         f"latency p99 / setAngles median: x{np.percentile(latency, 99) / np.median(baseline):.1f}"
     )
+
+
+class ThreadTimedController(Controller):
+    """A :class:`Controller` that keeps, per step (s), the thread's CPU time and, where Linux
+    tells it (``/proc/thread-self/schedstat``), the time the thread was runnable but waiting
+    for a CPU (preempted); the rest of the step's wall time it was blocked (the GIL, I/O)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.cpu_s: list[float] = []
+        self.run_queue_s: list[float] = []
+
+    def step(self, *args, **kwargs):
+        q0, t0 = run_queue_s(), time.thread_time()
+        command = super().step(*args, **kwargs)
+        self.cpu_s.append(time.thread_time() - t0)
+        if q0 is not None:
+            self.run_queue_s.append(run_queue_s() - q0)
+        return command
+
+
+def run_queue_s() -> float | None:
+    """Seconds this thread has waited on a run queue so far (None where not known)."""
+    try:
+        with open("/proc/thread-self/schedstat") as f:
+            return int(f.read().split()[1]) * 1e-9
+    except OSError:
+        return None
 
 
 def latency_parts(record, start_s: float) -> tuple[float, float, float, float]:

@@ -208,6 +208,7 @@ class HierarchicalQP:
         self._identity = np.eye(nv)
         self._v_start = np.zeros(nv)
         self.last_result: SolveResult | None = None
+        self._prepared_q: np.ndarray | None = None  # the q of the prepared rows
 
     @property
     def box_indices(self) -> np.ndarray:
@@ -223,8 +224,10 @@ class HierarchicalQP:
             HqpError: ``q`` has the wrong shape or non-finite entries (nothing is changed).
         """
         t_start = time.perf_counter()
-        self.state.update(q)
-        self._update_bounds()
+        if not self._prepared_for(q):
+            self.prepare(q)
+        self._prepared_q = None
+        self._update_bounds()  # here, not in prepare: a caller may scale a box in between
         v = self._v_start.copy()
         basis = self._identity
         nb = len(self._box_idx)
@@ -253,6 +256,28 @@ class HierarchicalQP:
         )
         self.last_result = result
         return result
+
+    def prepare(self, q: np.ndarray) -> None:
+        """The part of :meth:`solve` that depends on ``q`` (nq,) alone: the kinematics and the
+        rows of the configuration-only constraints (``Constraint.configuration_only``, e.g.
+        self-collision). A following ``solve(q)`` at the same ``q`` starts from them; ``solve``
+        prepares itself otherwise.
+
+        Raises:
+            HqpError: ``q`` has the wrong shape or non-finite entries.
+        """
+        self._prepared_q = None
+        self.state.update(q)
+        for stack in self._stacks:
+            stack.prepare(self.state, self.dt)
+        self._prepared_q = self.state.q.copy()
+
+    def _prepared_for(self, q: np.ndarray) -> bool:
+        """True if the prepared rows are those of ``q`` and the kinematics still are."""
+        prepared = self._prepared_q
+        return (
+            prepared is not None and np.array_equal(q, prepared) and np.array_equal(q, self.state.q)
+        )
 
     def _update_bounds(self) -> None:
         """Intersect the hard boxes; where they cross, keep the bound nearer to zero velocity."""
@@ -322,7 +347,7 @@ class HierarchicalQP:
             # No freedom left and nothing to check: the level cannot change v; not evaluated.
             elapsed = time.perf_counter() - t0
             return LevelDiagnostics(name, SKIPPED, "none", nan, 0.0, elapsed, 0, 0), v, basis
-        if not stack.evaluate(self.state, self.dt):
+        if not stack.evaluate(self.state, self.dt, prepared=True):
             elapsed = time.perf_counter() - t0
             return LevelDiagnostics(name, INVALID, "none", nan, nan, elapsed, 0, n_z), v, basis
 

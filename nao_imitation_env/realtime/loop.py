@@ -6,6 +6,7 @@ of the transport), top to bottom::
     if a pose of the stream is expected within the tick's window (:mod:`.pose_window`):
         idle until just before it is expected
     state = transport.read_state()             # encoders, IMU, FSRs
+    controller.prepare(state)                  # when imitating: the work without the pose
     pose  = the first pose that arrives after the read, waited for until the window's end
             if one is expected by then; else source.poll(now), the newest (never blocks)
     if the stream is fresh (age < stale_s) and calibrated:
@@ -99,7 +100,12 @@ class LoopConfig:
         dry_run: the transport sends nothing; status lines say so.
         wait_for_pose: a tick waits, bounded, for the stream's next pose (module docstring);
             False: it takes the newest pose at once.
-        tick_margin_s: a waiting tick's work ends this long before the next tick is due.
+        tick_margin_s: a waiting tick's work ends this long before the next tick is due. With
+            50 Hz ticks a 60 Hz stream's poses fall at five phases of the period, and a tick's
+            window (the period less the work after the pose and this margin) holds one for
+            every phase only while the two stay under a tick period less a stream period
+            (3.3 ms): 0.5 ms does that on a machine with time to spare, but leaves less room
+            for a tick that runs long on a loaded one.
     """
 
     stale_s: float = 0.2
@@ -286,6 +292,8 @@ class RealtimeLoop:
         if self._abort:
             return self._stop_reason
         self._measure_hands(state)
+        if self.mode == Mode.IMITATING and not self.stopping:
+            self.controller.prepare(state)  # what does not need the pose, before it
         t3 = clock()
         pose = self.source.poll(t3)
         if plan is not None and (pose is None or pose.arrival_s <= t2):

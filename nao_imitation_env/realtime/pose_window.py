@@ -5,15 +5,16 @@ hand over the command and finish its work, and it ends a margin ``m`` before ``t
 the pose it reads the robot state, which takes ``r``. It started at ``t``; the stream expects
 its poses at ``a + j P`` (``j >= 0``). The tick takes the first pose that arrives after its
 read, waiting for it until ``u = t_k + T - c - m`` at most, and only when one is expected by
-``u``; otherwise it takes the newest pose at once. The read is timed for the *target*, the first
-pose expected at or after ``t + r``: it starts at ``target - r``, so the state the controller
-uses is about ``r`` older than the pose (not a whole window). If the target is expected after
+``u`` and the tick started at most ``CATCH_UP_S`` late; otherwise it takes the newest pose at
+once. The read is timed for the *target*, the first pose expected at or after ``t + r``: it
+starts at ``target - r``, so the state the controller uses is about ``r`` older than the pose
+(not a whole window). If the target is expected after
 ``u``, the read starts at once and the tick takes the pose expected before it (it arrives during
 the read: nothing later would fit).
 
 ``c`` and ``r`` are the ``QUANTILE`` of the last ``HISTORY`` ticks (``c`` of those that ran the
-controller, half a period before any; ``r`` with ``m / 4`` more), so the window shrinks on its
-own when the machine is loaded or a tick does more (a viewer, a video).
+controller, half a period before any; ``r`` with ``READ_SLACK_S`` more), so the window shrinks on
+its own when the machine is loaded or a tick does more (a viewer, a video).
 """
 
 from __future__ import annotations
@@ -25,6 +26,11 @@ from collections import deque
 HISTORY = 50
 #: Quantile of the history a budget covers.
 QUANTILE = 0.9
+#: Kept on top of the read's quantile, s, so that the read most often ends before the pose.
+READ_SLACK_S = 0.0005
+#: A tick that starts this much after its due time does not wait, s: it catches up (after a
+#: tick that ran long, the next ones do not wait into their own periods one after the other).
+CATCH_UP_S = 0.002
 
 
 class PoseWindow:
@@ -42,7 +48,7 @@ class PoseWindow:
         self.margin_s = float(margin_s)
         self._after: deque[float] = deque(maxlen=HISTORY)
         self._before: deque[float] = deque(maxlen=HISTORY)
-        self._budgets_s = (0.25 * self.margin_s, 0.5 * self.period_s)
+        self._budgets_s = (READ_SLACK_S, 0.5 * self.period_s)
 
     def budgets_s(self) -> tuple[float, float]:
         """(``r``, ``c``): the time kept for the read before the pose and for the work after."""
@@ -54,7 +60,7 @@ class PoseWindow:
         """(read at, wait until) in clock seconds for the tick due at ``due_s``, started at
         ``now_s``, with the stream's ``forecast`` (next pose expected at, its period); None: do
         not wait."""
-        if forecast is None:
+        if forecast is None or now_s - due_s > CATCH_UP_S:
             return None
         next_s, stream_period_s = forecast
         read_s, after_s = self.budgets_s()
@@ -74,7 +80,7 @@ class PoseWindow:
         if after_pose_s is not None:
             self._after.append(after_pose_s)
         after = _quantile(self._after) if self._after else self._budgets_s[1]
-        self._budgets_s = (_quantile(self._before) + 0.25 * self.margin_s, after)
+        self._budgets_s = (_quantile(self._before) + READ_SLACK_S, after)
 
 
 def _quantile(values: deque[float]) -> float:
