@@ -1,9 +1,10 @@
-"""``Controller.prepare(state)`` then ``step(frame, state)`` is the same tick as ``step`` alone.
+"""``Controller.prepare(state)`` then ``step(frame, state)`` is the same tick as one whose
+solver prepares nothing ahead (everything computed when it solves, as before the split).
 
 The real-time loop prepares each tick between its sensor read and the pose; evaluation and
-training call ``step`` only. Both run here in closed loop in MuJoCo on a bundled kick (double
-and single support, lifts and a landing), and every command, plan and balance output must be
-the same, bit for bit.
+training call ``step`` only. Both run here in closed loop in MuJoCo on the bundled fast kick
+(double and single support, lifts, a landing, the swing leg's velocity box rescaled as the
+phase changes), and every command, plan and balance output must be the same, bit for bit.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from nao_imitation_env.human.source import TakeSource
 from nao_imitation_env.robot.model import NaoModel
 from nao_imitation_env.transport.mujoco_sim import MujocoTransport
 
-TAKE = PROJECT_ROOT / "mocap" / "demo" / "kick.mvnx"
+TAKE = PROJECT_ROOT / "mocap" / "demo" / "kick_fast.mvnx"
 
 
 @pytest.fixture(scope="module")
@@ -27,10 +28,34 @@ def nao() -> NaoModel:
     return NaoModel.load()
 
 
+def _solve_unprepared(solver) -> None:
+    """Make ``solver`` ignore every ``prepare`` but its own, so that each ``solve`` computes the
+    kinematics and rows at the moment it runs, as before the split (the reference)."""
+    real_prepare, real_solve = solver.prepare, solver.solve
+    inside = False
+
+    def prepare(q):
+        if inside:
+            real_prepare(q)
+
+    def solve(q):
+        nonlocal inside
+        inside = True
+        try:
+            return real_solve(q)
+        finally:
+            inside = False
+
+    solver.prepare, solver.solve = prepare, solve
+
+
 def _episode(nao: NaoModel, prepared: bool, ticks: int) -> list[tuple]:
-    """What every tick gave: command, plan, support phase, CoM reference, measured CoP."""
+    """What every tick gave: command, plan, support phase, CoM reference, measured CoP. The
+    plain episode's solver prepares nothing ahead of its solve."""
     sim = MujocoTransport(nao)
     controller = Controller(nao)
+    if not prepared:
+        _solve_unprepared(controller.solver)
     state = sim.reset()
     controller.reset(state)
     source = TakeSource(read_mvnx(TAKE))
