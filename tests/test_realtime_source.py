@@ -215,8 +215,17 @@ def test_a_take_replay_announces_the_takes_next_lift_and_a_live_stream_none():
     assert plain.lift_ahead(before_s) is None
     assert replay.lift_ahead(t + 0.5) is None  # holding the first frame, long before
     assert replay.lift_ahead(t + hold_s + knee.duration_s / speed) is None  # the take is over
+    # The swing foot ahead, as evaluation passes it: the same as the preview's at that take time.
+    lifted_s = t + hold_s + (lift_at_s - knee.start_s) / speed + 0.1  # in the single support
+    expected = lifts.swing_ahead(knee.start_s + (lifted_s - t - hold_s) * speed, speed)
+    got = replay.swing_ahead(lifted_s)
+    assert expected is not None and got is not None and got.phase == stance
+    assert np.array_equal(got.position_support_m, expected.position_support_m)
+    assert plain.swing_ahead(lifted_s) is None
+    assert replay.swing_ahead(t + hold_s + knee.duration_s / speed) is None
     source = LiveSource("127.0.0.1", 0)
     try:
         assert source.lift_ahead(time.monotonic()) is None
+        assert source.swing_ahead(time.monotonic()) is None
     finally:
         source.close()

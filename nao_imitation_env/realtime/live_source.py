@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from nao_imitation_env.balance.phase import SupportPhase
-from nao_imitation_env.control.weight_shift import LiftPreview
+from nao_imitation_env.control.weight_shift import LiftPreview, SwingAhead
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.listener import ListenerStats, MvnListener, StreamSample
 from nao_imitation_env.human.source import MAX_SPEED, MIN_SPEED
@@ -85,6 +85,12 @@ class RealtimeSource(Protocol):
     def lift_ahead(self, now_s: float) -> SupportPhase | None:
         """The single support the human enters soon, where the source knows its future (a
         recording, :class:`~nao_imitation_env.control.weight_shift.LiftPreview`); None live."""
+        ...
+
+    def swing_ahead(self, now_s: float) -> SwingAhead | None:
+        """The human's swing foot a little ahead, where the source knows its future (a
+        recording, :meth:`~nao_imitation_env.control.weight_shift.LiftPreview.swing_ahead`);
+        None live."""
         ...
 
     #: Why the last N-pose window did not calibrate (None: no problem).
@@ -238,6 +244,9 @@ class LiveSource:
     def lift_ahead(self, now_s: float) -> None:
         return None  # a live stream has no future
 
+    def swing_ahead(self, now_s: float) -> None:
+        return None
+
     def stats(self) -> ListenerStats:
         return self.listener.stats()
 
@@ -320,10 +329,19 @@ class TakeReplay:
         return (now_s - self._start_s - self.hold_s) * self.speed >= self.take.duration_s - 1e-9
 
     def lift_ahead(self, now_s: float) -> SupportPhase | None:
+        take_time_s = self._ahead_take_time_s(now_s)
+        return None if take_time_s is None else self._lifts.upcoming(take_time_s, self.speed)
+
+    def swing_ahead(self, now_s: float) -> SwingAhead | None:
+        take_time_s = self._ahead_take_time_s(now_s)
+        return None if take_time_s is None else self._lifts.swing_ahead(take_time_s, self.speed)
+
+    def _ahead_take_time_s(self, now_s: float) -> float | None:
+        """The take time played at ``now_s``, while the lifts can be looked ahead (None
+        without lifts, before the start and after the end)."""
         if self._lifts is None or self._start_s is None or self.finished(now_s):
             return None
-        take_time_s = self.take.start_s + (now_s - self._start_s - self.hold_s) * self.speed
-        return self._lifts.upcoming(take_time_s, self.speed)
+        return self.take.start_s + (now_s - self._start_s - self.hold_s) * self.speed
 
     @property
     def datagrams_rejected(self) -> int:

@@ -408,7 +408,11 @@ class RealtimeLoop:
             residual = self.policy.residual(state, self.controller.last, pose.frame)
         self._imitated_ticks += 1
         command = self.controller.step(
-            pose.frame, state, residual_com_m=residual, lift_ahead=self.source.lift_ahead(now)
+            pose.frame,
+            state,
+            residual_com_m=residual,
+            lift_ahead=self.source.lift_ahead(now),
+            swing_ahead=self.source.swing_ahead(now),
         )
         return command, pose, residual
 
