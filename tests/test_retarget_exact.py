@@ -19,6 +19,7 @@ from nao_imitation_env.retarget.joint_map import (
     ELBOW_OFFSET_ANGLE_RAD,
     ELBOW_PLANE_COS,
     HIP_YAW_PITCH_AXES,
+    _elbow_correction,  # unchanged by the stacking: the reference uses it as it is
     map_joints,
 )
 from nao_imitation_env.robot import constants as nao
@@ -26,15 +27,6 @@ from nao_imitation_env.robot import constants as nao
 _N_UA = [geo.rot_y(math.pi / 2.0) @ geo.rot_x(-s * math.pi / 2.0) for s in (1.0, -1.0)]
 _INDEX = {name: i for i, name in enumerate(nao.JOINT_NAMES)}
 _BLEND = (math.sin(math.radians(10.0)), math.sin(math.radians(30.0)))
-
-
-def _elbow_correction(reference_dir):
-    down = np.array([0.0, 0.0, -1.0])
-    axis = np.cross(reference_dir, down)
-    n = float(np.linalg.norm(axis))
-    if n < 1e-9:
-        return np.eye(3)
-    return geo.rot_axis(axis / n, math.atan2(n, float(reference_dir @ down)))
 
 
 def _arm(t, kp, calib, k, wrist_npose):
