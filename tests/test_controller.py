@@ -202,3 +202,44 @@ def test_a_rolled_torso_does_not_press_a_knee_onto_its_bound(real_takes_dir, nao
     second_difference = np.abs(np.diff(result.q_joints[:, legs], 2, axis=0))
     assert np.percentile(second_difference, 95) < 0.03  # rad per tick^2 (it was 0.18)
     assert result.limit_violations == 0
+
+
+def test_the_gravity_term_splits_the_load_by_where_the_com_stands_between_the_feet(nao):
+    """Eq. (2) of ``control/servo.py``: the stance soles' static wrenches balance gravity, and
+    with moments priced at a few cm the normal forces divide as the CoM stands between the sole
+    centres (the lever rule); the plain minimum norm divides them about evenly."""
+    import pinocchio as pin
+
+    from nao_imitation_env.control.nao_stack import LEG_JOINTS
+    from nao_imitation_env.control.servo import ServoFeedforward
+    from nao_imitation_env.hqp.state import KinematicState
+    from nao_imitation_env.robot.constants import JOINT_NAMES, SOLE_SITES
+
+    soles = [nao.pin_frame_id(s) for s in SOLE_SITES.values()]
+    q = nao.stand_q()
+    for name, angle in (("LShoulderRoll", 1.3), ("RShoulderRoll", 0.3), ("LShoulderPitch", 0.0)):
+        q[nao.pin_q_idx[JOINT_NAMES.index(name)]] = angle  # the left arm out: the CoM moves left
+    state = KinematicState(nao.pin_model)
+    state.update(q)
+    data = nao.pin_model.createData()
+    com = pin.centerOfMass(nao.pin_model, data, q)
+    pin.framesForwardKinematics(nao.pin_model, data, q)
+    left, right = (data.oMf[f].translation for f in soles)
+    axis = (right - left)[:2] / np.linalg.norm((right - left)[:2])
+    lever_right = float((com - left)[:2] @ axis) / float(np.linalg.norm((right - left)[:2]))
+    assert 0.2 < lever_right < 0.45  # off the middle, towards the left foot
+
+    shares = {}
+    for length_m in (0.02, 1.0):
+        servo = ServoFeedforward(
+            nao.pin_model, nao.pin_v_idx, soles, LEG_JOINTS, (60.0, 21.1), 0.0, 0.02, length_m
+        )
+        wrench, jac, g = servo.contact_wrenches(state, (True, True))
+        np.testing.assert_allclose(jac[:, :6].T @ wrench, g[:6], atol=1e-9)  # statics
+        shares[length_m] = wrench[8] / (wrench[2] + wrench[8])
+        one = servo.contact_wrenches(state, (True, False))[0]
+        np.testing.assert_allclose(one[2], g[2], rtol=1e-9)  # one sole carries all
+    assert shares[0.02] == pytest.approx(lever_right, abs=0.03)
+    assert abs(shares[1.0] - 0.5) < abs(shares[0.02] - 0.5) / 3
+    with pytest.raises(ValueError, match="moment_length_m"):
+        ServoFeedforward(nao.pin_model, nao.pin_v_idx, soles, LEG_JOINTS, None, 0.0, 0.02, 0.0)

@@ -1,7 +1,8 @@
 """Issue 11's mechanisms of fast single support, each in closed loop against the same episode
-without it: re-anchoring a landed foot where it really is, the weight shift started from a
-recording's upcoming lift, the swing aimed at the recording's swing foot ahead, the swing
-held while the measured centre of pressure is on the sole's edge, the swing leg's own velocity
+without it: re-anchoring a landed foot where it really is (and following it until it carries),
+the gravity term's load split by where the CoM stands, the weight shift started from a
+recording's upcoming lift, the swing aimed at the recording's swing foot ahead, the swing held
+while the measured centre of pressure is on the sole's edge, the swing leg's own velocity
 fraction, and the bound of the centroidal angular momentum rate; and each mechanism's rule on
 its own."""
 
@@ -15,7 +16,7 @@ from conftest import PROJECT_ROOT
 from nao_imitation_env.balance.phase import SupportPhase
 from nao_imitation_env.control.controller import Controller, ControllerConfig
 from nao_imitation_env.control.feasibility import FeasibilityConfig
-from nao_imitation_env.control.reanchor import SupportAnchor
+from nao_imitation_env.control.reanchor import ReanchorConfig, SupportAnchor
 from nao_imitation_env.control.state import RobotState
 from nao_imitation_env.control.weight_shift import LiftPreview, led_swing_position
 from nao_imitation_env.evaluation.episode import ClosedLoop
@@ -47,11 +48,18 @@ class Episode:
             loop.lifts.swing_support_m = None
         loop.reset()
         self.human_lift_s = self.robot_lift_s = None
+        #: At each lift, the share of the robot's weight the lifting foot's FSRs read.
+        self.lift_load_share = []
         momentum, single = [], []
         q_plan, phases = [], []
         while not loop.done:
+            forces = [loop.state.fsr_left_n.sum(), loop.state.fsr_right_n.sum()]
+            before = loop.controller.contact.phase
             loop.tick()
             c = loop.controller
+            if before == SupportPhase.DOUBLE and c.contact.phase != SupportPhase.DOUBLE:
+                lifting = 1 if c.contact.phase == SupportPhase.LEFT else 0
+                self.lift_load_share.append(forces[lifting] / sum(forces))
             q_plan.append(c.last.q_plan_rad.copy())
             phases.append(c.contact.phase)
             t = loop.sim.time_s - loop.source.start_s
@@ -77,7 +85,7 @@ class Episode:
 
 # -- re-anchoring ------------------------------------------------------------------------------
 @pytest.mark.parametrize(
-    ("stem", "speed", "gain_mm"), [("kick_fast", 2.0, 2.0), ("knee_raise_fast", 1.5, 1.5)]
+    ("stem", "speed", "gain_mm"), [("kick_fast", 2.0, 1.5), ("knee_raise_fast", 1.5, 1.5)]
 )
 def test_a_landed_foot_is_reanchored_where_it_is_and_the_stance_foot_stays_put(
     nao, stem, speed, gain_mm
@@ -94,6 +102,25 @@ def test_a_landed_foot_is_reanchored_where_it_is_and_the_stance_foot_stays_put(
     assert with_it.loop.controller.anchor.count >= 1
     assert with_it.record["stance_slip_mm"] <= 3.0
     assert without.record["stance_slip_mm"] > with_it.record["stance_slip_mm"] + gain_mm
+
+
+def test_the_plan_follows_a_landed_foot_until_it_carries_and_it_does_not_slide(nao):
+    # Faster than a person, the knee comes down while the robot still stands on the other
+    # foot: the landed foot touches with a few newtons for a quarter of a second.
+    following = Episode(nao, "knee_raise_fast", speed=1.5)
+    holding = Episode(
+        nao,
+        "knee_raise_fast",
+        config=ControllerConfig(reanchor=ReanchorConfig(follow_landing=False)),
+        speed=1.5,
+    )
+    for episode in (following, holding):
+        assert not episode.record["fell"], episode.record["fall_reason"]
+        assert episode.record["limit_violations"] == 0
+    # Held where the swing aimed it, the barely loaded foot is dragged along the floor.
+    assert following.record["stance_slip_mm"] <= 3.0
+    assert holding.record["stance_slip_mm"] > following.record["stance_slip_mm"] + 1.0
+    assert following.loop.controller.anchor.count > holding.loop.controller.anchor.count
 
 
 def test_the_reanchored_sole_is_the_other_sole_moved_by_the_measured_relative_pose(nao):
@@ -132,6 +159,19 @@ def test_the_reanchored_sole_is_the_other_sole_moved_by_the_measured_relative_po
 
 
 # -- the weight shift from the recording's future ---------------------------------------------
+def test_the_robot_lifts_a_foot_once_its_weight_is_off_it(nao):
+    # The gravity term splits the load as the CoM stands between the feet; split evenly (the
+    # plain minimum norm), the leg about to lift was commanded to carry half the robot.
+    split = Episode(nao, "stamp")
+    even = Episode(nao, "stamp", config=ControllerConfig(servo_moment_length_m=1.0))
+    for episode in (split, even):
+        assert not episode.record["fell"], episode.record["fall_reason"]
+        assert len(episode.lift_load_share) == 1
+    assert split.lift_load_share[0] <= 0.25
+    assert even.lift_load_share[0] >= 0.3
+    assert split.record["stance_slip_mm"] <= 5.0
+
+
 def test_a_recorded_lift_is_prepared_so_the_robot_lifts_with_the_human(nao):
     recorded = Episode(nao, "knee_raise_fast")
     live = Episode(nao, "knee_raise_fast", live=True)

@@ -146,6 +146,9 @@ class ControllerConfig:
             position servo trails a ramp by ``kd / kp``: 51 ms for the model's arm and head
             servos (HULKs' identified kp and damping), so on fast arm swings the hand trails
             its plan. 0 for a robot without servo lag.
+        servo_moment_length_m: the gravity term divides the load between two stance soles as
+            between supports under their centres, pricing a sole's moment like a force at this
+            lever arm (:mod:`~nao_imitation_env.control.servo`, eq. (2)).
         tipping_tilt_rad: measured torso tilt beyond the plan's at which the robot counts as
             tipping (imitation stops, the safety layer returns to ``stand``).
         min_foot_force_n: a foot carrying less than this has no centre of pressure.
@@ -185,6 +188,7 @@ class ControllerConfig:
     swing_tilt_max_rad: float = 0.1
     servo_stiffness_nm_per_rad: tuple[float, float] | None = (60.0, 21.1)
     servo_lead_s: float = 0.05
+    servo_moment_length_m: float = 0.02
     tipping_tilt_rad: float = math.radians(25.0)
     min_foot_force_n: float = 2.0
     self_collision: bool = True
@@ -335,6 +339,7 @@ class Controller:
             self.config.servo_stiffness_nm_per_rad,
             self.config.servo_lead_s,
             self.dt_s,
+            self.config.servo_moment_length_m,
         )
         self.balance = BalanceFilter(self.config.balance)
         self.retargeter = Retargeter(config=self.config.retarget)

@@ -16,6 +16,17 @@ NAO's HipYawPitch pair is one motor: it carries the sum of both joints' torques.
 term the stance leg gives way under the body: the swing foot hangs below its plan and scuffs
 the floor, and the robot leans further than planned.
 
+**Contact wrenches.** In double support the base rows leave the split of the load between the
+soles open. The wrenches ``f_k = (force_k, moment_k)`` (LOCAL_WORLD_ALIGNED, at the sole)
+minimise
+
+    sum_k |force_k|^2 + |moment_k|^2 / L^2                                                (2)
+
+``L`` (``moment_length_m``) prices a moment like a force at that lever arm: at a few cm the
+load divides as between two supports under the sole centres, by where the CoM stands between
+the feet. The plain minimum norm (``L`` = 1 m) divides it about evenly wherever the CoM is: a
+leg about to lift was commanded to carry half the robot, and lifted with some 40 % of it.
+
 **Lead** ``T_lead`` (arms and head only): the servo lag ``kd / kp``. The legs are not led:
 their lag is shorter and their plan is the balance. ``q_dot_plan`` is taken over the last two
 ticks, ``(q_plan[k] - q_plan[k-2]) / 2T``: exact on a ramp, and blind to a plan that alternates
@@ -50,6 +61,7 @@ class ServoFeedforward:
         stiffness_nm_per_rad: ``(legs, arms and head)`` servo ``kp``; None: no gravity term.
         lead_s: ``T_lead`` of the arm and head joints, s (0: none).
         dt_s: control period, s (the plan's velocity is its step over this).
+        moment_length_m: ``L`` of eq. (2), m.
     """
 
     def __init__(
@@ -61,6 +73,7 @@ class ServoFeedforward:
         stiffness_nm_per_rad: tuple[float, float] | None,
         lead_s: float,
         dt_s: float,
+        moment_length_m: float = 0.02,
     ) -> None:
         legs = np.array([name in leg_joints for name in JOINT_NAMES])
         self._model = model
@@ -73,21 +86,37 @@ class ServoFeedforward:
             if not (kp_legs > 0 and kp_arms > 0):
                 raise ValueError(f"servo stiffness must be > 0, got {stiffness_nm_per_rad}")
             self._inv_kp = 1.0 / np.where(legs, kp_legs, kp_arms)
-        if not (lead_s >= 0 and dt_s > 0):
-            raise ValueError(f"need lead_s >= 0 and dt_s > 0, got {lead_s}, {dt_s}")
+        if not (lead_s >= 0 and dt_s > 0 and moment_length_m > 0):
+            raise ValueError(
+                "need lead_s >= 0, dt_s > 0 and moment_length_m > 0, got "
+                f"{lead_s}, {dt_s}, {moment_length_m}"
+            )
+        self._wrench_scale = np.repeat([1.0, moment_length_m], 3)
         self._lead_s = np.where(legs, 0.0, lead_s)
         self._dt_s = float(dt_s)
         self._history: deque[np.ndarray] = deque(maxlen=2)
         self._hyp = [JOINT_NAMES.index(n) for n in HIP_YAW_PITCH_PAIR]
 
-    def gravity_torque(self, state: KinematicState, stance: Sequence[bool]) -> np.ndarray:
-        """(24,) ``tau_g`` at the configuration of ``state`` (its kinematics computed, as the
-        controller's solver state is each tick) with the soles flagged in ``stance`` (left,
-        right) carrying the robot, N m."""
+    def contact_wrenches(
+        self, state: KinematicState, stance: Sequence[bool]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The static contact wrenches of eq. (2) at the configuration of ``state`` (its
+        kinematics computed, as the controller's solver state is each tick) with the soles
+        flagged in ``stance`` (left, right) carrying the robot: ``(f, J_c, g)`` with ``f``
+        (6 n,) the n stance soles' wrenches (force then moment, N and N m), ``J_c`` (6 n, nv)
+        their stacked Jacobians and ``g`` (nv,) the generalized gravity."""
         g = pin.computeGeneralizedGravity(self._model, self._data, state.q)
         soles = [frame for frame, on in zip(self._soles, stance, strict=True) if on]
         jac = np.vstack([state.frame_jacobian(frame) for frame in soles])
-        wrench = np.linalg.lstsq(jac[:, :6].T, g[:6], rcond=None)[0]
+        # f = S y with y of minimum norm, S = diag(1, 1, 1, L, L, L) per sole
+        scale = np.tile(self._wrench_scale, len(soles))
+        wrench = scale * np.linalg.lstsq(jac[:, :6].T * scale, g[:6], rcond=None)[0]
+        return wrench, jac, g
+
+    def gravity_torque(self, state: KinematicState, stance: Sequence[bool]) -> np.ndarray:
+        """(24,) ``tau_g`` at the configuration of ``state`` with the soles flagged in
+        ``stance`` (left, right) carrying the robot as :meth:`contact_wrenches` splits it, N m."""
+        wrench, jac, g = self.contact_wrenches(state, stance)
         tau = (g - jac.T @ wrench)[self._v_idx]
         left, right = self._hyp
         tau[left] = tau[right] = tau[left] + tau[right]
