@@ -125,6 +125,36 @@ def test_the_swing_is_held_at_the_edge_and_put_down_beyond_it():
     assert not any(ticks[:-1]) and ticks[-1]
 
 
+def test_a_foot_coming_down_waits_above_the_floor_while_it_moves_sideways():
+    cfg = FeasibilityConfig()
+    floor = np.array([0.0, -0.05, 0.0])
+
+    def landing(sideways_m_s: float) -> tuple[int, list[float], bool]:
+        """Ticks to the floor from 30 mm up, the target heights, and the ticks limited."""
+        guard = started_guard(cfg)
+        for _ in range(15):
+            guard.target(np.array([0.0, -0.05, 0.03]), margin_m=0.05, tilt_excess_rad=0.0)
+        heights, limited = [], 0
+        for tick in range(1, 60):
+            guard.target(floor, 0.05, 0.0, swing_speed_m_s=sideways_m_s)
+            heights.append(float(guard.position_m[2]))
+            limited += guard.limited
+            if not guard.is_airborne():
+                return tick, heights, limited
+        raise AssertionError("never landed")
+
+    still_ticks, still, still_limited = landing(0.0)
+    moving_ticks, moving, moving_limited = landing(0.3)
+    # Moving sideways, it holds at the hover height for land_wait_s, then lands anyway.
+    hold = round(cfg.land_wait_s / DT)
+    assert moving.count(cfg.land_hover_m) == hold
+    assert moving_ticks >= hold + 3  # came down to it, held, and on to the floor
+    assert min(still) < cfg.land_hover_m and still_ticks < moving_ticks
+    assert moving_limited >= still_limited + hold  # the wait counts as swing_limited_s
+    # Below the speed bound it is not held at all.
+    assert landing(0.9 * cfg.land_speed_m_s)[0] == still_ticks
+
+
 def test_the_swing_slows_and_holds_as_the_measured_cop_nears_the_sole_edge():
     cfg = FeasibilityConfig()
     guard = SwingGuard(cfg, DT)

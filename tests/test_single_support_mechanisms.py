@@ -1,6 +1,7 @@
 """Issue 11's mechanisms of fast single support, each in closed loop against the same episode
 without it: re-anchoring a landed foot where it really is (and following it until it carries),
-the gravity term's load split by where the CoM stands, the weight shift started from a
+a foot landing once it no longer moves sideways, the gravity term's load split by where the
+CoM stands, the weight shift started from a
 recording's upcoming lift, the swing aimed at the recording's swing foot ahead, the swing held
 while the measured centre of pressure is on the sole's edge, the swing leg's own velocity
 fraction, and the bound of the centroidal angular momentum rate; and each mechanism's rule on
@@ -20,6 +21,7 @@ from nao_imitation_env.control.reanchor import ReanchorConfig, SupportAnchor
 from nao_imitation_env.control.state import RobotState
 from nao_imitation_env.control.weight_shift import LiftPreview, led_swing_position
 from nao_imitation_env.evaluation.episode import ClosedLoop
+from nao_imitation_env.evaluation.metrics import FOOT_LOADED_N
 from nao_imitation_env.hqp.errors import HqpError
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.robot import NaoModel
@@ -50,12 +52,26 @@ class Episode:
         self.human_lift_s = self.robot_lift_s = None
         #: At each lift, the share of the robot's weight the lifting foot's FSRs read.
         self.lift_load_share = []
+        #: At each touchdown, the true horizontal speed of the sole that meets the floor, m/s.
+        self.touchdown_speed_m_s = []
         momentum, single = [], []
         q_plan, phases = [], []
+        soles_before = loop.truth.sole_world_m.copy()
+        airborne = [False, False]
         while not loop.done:
             forces = [loop.state.fsr_left_n.sum(), loop.state.fsr_right_n.sum()]
             before = loop.controller.contact.phase
-            loop.tick()
+            truth = loop.tick()
+            for k in range(2):
+                if truth.foot_force_n[k] < FOOT_LOADED_N:
+                    airborne[k] = True
+                elif airborne[k]:
+                    airborne[k] = False
+                    step_m = truth.sole_world_m[k, :2] - soles_before[k, :2]
+                    self.touchdown_speed_m_s.append(
+                        float(np.linalg.norm(step_m)) / loop.sim.control_period_s
+                    )
+            soles_before = truth.sole_world_m.copy()
             c = loop.controller
             if before == SupportPhase.DOUBLE and c.contact.phase != SupportPhase.DOUBLE:
                 lifting = 1 if c.contact.phase == SupportPhase.LEFT else 0
@@ -85,14 +101,14 @@ class Episode:
 
 # -- re-anchoring ------------------------------------------------------------------------------
 @pytest.mark.parametrize(
-    ("stem", "speed", "gain_mm"), [("kick_fast", 2.0, 1.5), ("knee_raise_fast", 1.5, 1.5)]
+    ("stem", "speed", "seed", "gain_mm"), [("kick_fast", 2.0, 1, 2.0), ("stamp", 1.0, 3, 2.0)]
 )
 def test_a_landed_foot_is_reanchored_where_it_is_and_the_stance_foot_stays_put(
-    nao, stem, speed, gain_mm
+    nao, stem, speed, seed, gain_mm
 ):
-    # Faster than a person: the swing is short and the foot lands off its plan.
-    with_it = Episode(nao, stem, speed=speed)
-    without = Episode(nao, stem, config=ControllerConfig(reanchor=None), speed=speed)
+    # The swing is short and the foot lands off its plan (these seeds the furthest).
+    with_it = Episode(nao, stem, speed=speed, seed=seed)
+    without = Episode(nao, stem, config=ControllerConfig(reanchor=None), speed=speed, seed=seed)
     for episode in (with_it, without):
         assert not episode.record["fell"], episode.record["fall_reason"]
         assert episode.record["limit_violations"] == 0
@@ -105,22 +121,36 @@ def test_a_landed_foot_is_reanchored_where_it_is_and_the_stance_foot_stays_put(
 
 
 def test_the_plan_follows_a_landed_foot_until_it_carries_and_it_does_not_slide(nao):
-    # Faster than a person, the knee comes down while the robot still stands on the other
-    # foot: the landed foot touches with a few newtons for a quarter of a second.
-    following = Episode(nao, "knee_raise_fast", speed=1.5)
+    # A stamp comes down while the robot still stands on the other foot: the landed foot
+    # touches with a few newtons for a quarter of a second (seed 3: it lands furthest off).
+    following = Episode(nao, "stamp", seed=3)
     holding = Episode(
-        nao,
-        "knee_raise_fast",
-        config=ControllerConfig(reanchor=ReanchorConfig(follow_landing=False)),
-        speed=1.5,
+        nao, "stamp", config=ControllerConfig(reanchor=ReanchorConfig(follow_landing=False)), seed=3
     )
     for episode in (following, holding):
         assert not episode.record["fell"], episode.record["fall_reason"]
         assert episode.record["limit_violations"] == 0
     # Held where the swing aimed it, the barely loaded foot is dragged along the floor.
-    assert following.record["stance_slip_mm"] <= 3.0
-    assert holding.record["stance_slip_mm"] > following.record["stance_slip_mm"] + 1.0
+    assert following.record["stance_slip_mm"] <= 2.0
+    assert holding.record["stance_slip_mm"] > following.record["stance_slip_mm"] + 2.0
     assert following.loop.controller.anchor.count > holding.loop.controller.anchor.count
+
+
+def test_a_foot_lands_once_it_no_longer_moves_sideways(nao):
+    # The robot sways on its stance leg during a fast swing; a stamp brought the foot down at
+    # 0.2 to 0.3 m/s sideways, and it slid as its load came on.
+    waiting = Episode(nao, "stamp")
+    at_once = Episode(
+        nao, "stamp", config=ControllerConfig(feasibility=FeasibilityConfig(land_wait_s=0.0))
+    )
+    for episode in (waiting, at_once):
+        assert not episode.record["fell"], episode.record["fall_reason"]
+        assert episode.record["limit_violations"] == 0
+    assert waiting.touchdown_speed_m_s[0] < 0.15
+    assert at_once.touchdown_speed_m_s[0] > 0.2
+    assert waiting.record["stance_slip_mm"] <= 3.0
+    # The wait is time the swing gave up.
+    assert waiting.record["swing_limited_s"] > at_once.record["swing_limited_s"] + 0.1
 
 
 def test_the_reanchored_sole_is_the_other_sole_moved_by_the_measured_relative_pose(nao):

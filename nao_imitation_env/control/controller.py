@@ -763,7 +763,8 @@ class Controller:
             guard.lowered = False
         margin = None if dcm is None else float(polygon.signed_distance(dcm))
         cop_margin = None if cop is None else float(polygon.signed_distance(cop))
-        position = guard.target(human, margin, tilt_excess_rad, cop_margin)
+        sideways = float(np.linalg.norm(self.capture.swing_velocity_m_s))
+        position = guard.target(human, margin, tilt_excess_rad, cop_margin, sideways)
         human_rotation = None
         if human is not None:
             human_rotation = self._swing_rotation(rz @ rotation_s)

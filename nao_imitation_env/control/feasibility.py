@@ -38,7 +38,12 @@ distance of ``xi`` to the stance sole (positive inside).
 
 Near the floor the target comes down softly: its downward speed is at most ``v_td + z / tau_td``
 (``touchdown_speed_m_s``, ``touchdown_time_constant_s``; ``z`` the target's height), so the foot
-meets the floor at ``v_td`` instead of the swing's full speed.
+meets the floor at ``v_td`` instead of the swing's full speed. And it lands still: below
+``land_hover_m`` the target descends only while the measured swing sole's horizontal speed
+relative to the stance sole, ``|v_rel|`` (encoders; the same low-pass as the CoM's), is below
+``land_speed_m_s``, or once it has waited ``land_wait_s`` there. The robot sways on its stance
+leg at a few hertz during a fast swing, and a foot that met the floor moving sideways slid
+along it as its load came on.
 
 The sole's orientation follows the human's at a bounded angular speed, ``R <- R exp(min(1,
 w_max dt / theta) log(R^T R_h))`` with ``theta = |log(R^T R_h)|``, and near the floor it is kept
@@ -46,7 +51,8 @@ flat: ``R_h`` is blended from level to the human's by ``min(1, z / flat_below_m)
 turned while it still touches the floor presses its edge into it).
 
 Its work is accounted per episode: ``swing_limited_s`` is the time the swing was slowed (the
-target more than ``lag_tolerance_m`` from the human's), held, lowered, or its lift postponed;
+target more than ``lag_tolerance_m`` from the human's), held (also waiting to land), lowered,
+or its lift postponed;
 ``guard_events`` counts the times the guard started acting.
 """
 
@@ -94,6 +100,10 @@ class FeasibilityConfig:
         cop_free_margin_m: measured centre of pressure this far inside the stance sole: the
             swing is free.
         cop_stop_margin_m: at this margin of the centre of pressure the swing is held.
+        land_hover_m: a foot coming down waits at this height while it moves sideways.
+        land_speed_m_s: the measured sideways speed of the swing sole (relative to the stance
+            sole) below which it may land.
+        land_wait_s: the longest a foot waits to land.
         lead_floor_m: a swing target led from a recording's future
             (:func:`~nao_imitation_env.control.weight_shift.led_swing_position`) stays above
             the human's own target below this height.
@@ -119,11 +129,16 @@ class FeasibilityConfig:
     touchdown_time_constant_s: float = 0.05
     cop_free_margin_m: float = 0.04
     cop_stop_margin_m: float = 0.015
+    land_hover_m: float = 0.008
+    land_speed_m_s: float = 0.05
+    land_wait_s: float = 0.2
     lead_floor_m: float = 0.03
 
 
 class MeasuredCapturePoint:
-    """CoM and capture point of the measured state (see the module docstring).
+    """CoM and capture point of the measured state (see the module docstring), and in single
+    support the swing sole's horizontal velocity relative to the stance sole
+    (``swing_velocity_m_s``, world axes, low-passed as the CoM's; zero in double support).
 
     Args:
         nao_model: the robot (the pinocchio model and index maps).
@@ -144,6 +159,8 @@ class MeasuredCapturePoint:
     def reset(self) -> None:
         self.com_m: np.ndarray | None = None
         self.com_velocity_m_s = np.zeros(2)
+        self._swing_offset_m: np.ndarray | None = None
+        self.swing_velocity_m_s = np.zeros(2)
         self.dcm_m: np.ndarray | None = None
 
     def update(
@@ -178,13 +195,31 @@ class MeasuredCapturePoint:
                 planned += soles_world[k].translation[:2]
                 n += 1
         com_xy = com[:2] + (planned - measured) / max(n, 1)
+        alpha = dt_s / (self.config.velocity_filter_s + dt_s)
         if self.com_m is not None:
             raw = (com_xy - self.com_m) / dt_s
-            alpha = dt_s / (self.config.velocity_filter_s + dt_s)
             self.com_velocity_m_s += alpha * (raw - self.com_velocity_m_s)
+        self._update_swing_velocity(stance, measured, alpha, dt_s)
         self.com_m = com_xy
         self.dcm_m = com_xy + self.com_velocity_m_s / self.omega
         return self.dcm_m
+
+    def _update_swing_velocity(
+        self, stance: tuple[bool, bool], stance_xy_m: np.ndarray, alpha: float, dt_s: float
+    ) -> None:
+        """The swing sole's relative velocity, after :meth:`update`'s kinematics; in double
+        support it is zero and its history forgotten."""
+        if stance[0] == stance[1]:
+            self._swing_offset_m = None
+            self.swing_velocity_m_s = np.zeros(2)
+            return
+        swing = self._sole_ids[1 if stance[0] else 0]
+        pin.updateFramePlacement(self._model, self._data, swing)
+        offset = self._data.oMf[swing].translation[:2] - stance_xy_m
+        if self._swing_offset_m is not None:
+            raw = (offset - self._swing_offset_m) / dt_s
+            self.swing_velocity_m_s += alpha * (raw - self.swing_velocity_m_s)
+        self._swing_offset_m = offset
 
 
 class SwingGuard:
@@ -247,6 +282,7 @@ class SwingGuard:
         self._down_place_m = self.position_m.copy()
         self._down_place_m[2] = 0.0
         self.putting_down = False
+        self._hover_ticks = 0
 
     def reachable(self, human_m: np.ndarray, hip_m: np.ndarray) -> np.ndarray:
         """(3,) ``human_m`` brought into the cone below the hip ``hip_m`` (module docstring)."""
@@ -268,10 +304,12 @@ class SwingGuard:
         margin_m: float | None,
         tilt_excess_rad: float,
         cop_margin_m: float | None = None,
+        swing_speed_m_s: float | None = None,
     ) -> np.ndarray:
         """(3,) this tick's swing target (world) toward the human's ``human_m`` (or, None, the
         floor where the foot lifted), limited by the capture point's ``margin_m``, the measured
-        centre of pressure's ``cop_margin_m`` and the measured tilt beyond the plan's."""
+        centre of pressure's ``cop_margin_m``, the measured tilt beyond the plan's, and near
+        the floor by the measured sideways speed of the swing sole ``swing_speed_m_s``."""
         cfg = self.config
         if self.position_m is None:
             raise RuntimeError("SwingGuard.begin() must come before target()")
@@ -288,13 +326,25 @@ class SwingGuard:
         # A foot near the floor comes down slowly: an impact throws the robot off its stance.
         descent = cfg.touchdown_speed_m_s + self.position_m[2] / cfg.touchdown_time_constant_s
         self.velocity_m_s[2] = max(self.velocity_m_s[2], -descent)
+        z_before = float(self.position_m[2])
         self.position_m = self.position_m + self.velocity_m_s * self.dt_s
         self.position_m[2] = max(self.position_m[2], 0.0)
+        hovering = (
+            swing_speed_m_s is not None
+            and swing_speed_m_s > cfg.land_speed_m_s
+            and self.position_m[2] < min(z_before, cfg.land_hover_m)
+            and self._hover_ticks < round(cfg.land_wait_s / self.dt_s)
+        )
+        if hovering:  # no lower than the hover height (or where it was, if below) this tick
+            self.position_m[2] = min(z_before, cfg.land_hover_m)
+            self.velocity_m_s[2] = max(self.velocity_m_s[2], 0.0)
+            self._hover_ticks += 1
         lag = (
             human_m is not None and np.linalg.norm(human_m - self.position_m) > cfg.lag_tolerance_m
         )
         self.limited = (
             self.putting_down
+            or hovering
             or self.lowered
             or (lag and s < 1.0)
             or (lag and float(np.linalg.norm(v_des)) >= cfg.swing_speed_m_s * s - 1e-9)
