@@ -1,5 +1,5 @@
 """Issue 11's mechanisms of fast single support, each in closed loop against the same episode
-without it: re-anchoring a landed foot where it really is (and following it until it carries),
+without it: re-anchoring a landed foot where it really is (when it touches and once it carries),
 a foot landing once it no longer moves sideways, the gravity term's load split by where the
 CoM stands, the weight shift started from a
 recording's upcoming lift, the swing aimed at the recording's swing foot ahead, the swing held
@@ -120,20 +120,20 @@ def test_a_landed_foot_is_reanchored_where_it_is_and_the_stance_foot_stays_put(
     assert without.record["stance_slip_mm"] > with_it.record["stance_slip_mm"] + gain_mm
 
 
-def test_the_plan_follows_a_landed_foot_until_it_carries_and_it_does_not_slide(nao):
+def test_a_landed_foot_is_reanchored_when_it_touches_and_is_not_dragged(nao):
     # A stamp comes down while the robot still stands on the other foot: the landed foot
     # touches with a few newtons for a quarter of a second (seed 3: it lands furthest off).
-    following = Episode(nao, "stamp", seed=3)
-    holding = Episode(
-        nao, "stamp", config=ControllerConfig(reanchor=ReanchorConfig(follow_landing=False)), seed=3
+    touched = Episode(nao, "stamp", seed=3)
+    loaded_only = Episode(
+        nao, "stamp", config=ControllerConfig(reanchor=ReanchorConfig(touch_fraction=None)), seed=3
     )
-    for episode in (following, holding):
+    for episode in (touched, loaded_only):
         assert not episode.record["fell"], episode.record["fall_reason"]
         assert episode.record["limit_violations"] == 0
-    # Held where the swing aimed it, the barely loaded foot is dragged along the floor.
-    assert following.record["stance_slip_mm"] <= 2.0
-    assert holding.record["stance_slip_mm"] > following.record["stance_slip_mm"] + 2.0
-    assert following.loop.controller.anchor.count > holding.loop.controller.anchor.count
+    # Held where the swing aimed it until it carries, the foot is dragged along the floor.
+    assert touched.record["stance_slip_mm"] <= 2.0
+    assert loaded_only.record["stance_slip_mm"] > touched.record["stance_slip_mm"] + 2.0
+    assert touched.loop.controller.anchor.count > loaded_only.loop.controller.anchor.count
 
 
 def test_a_foot_lands_once_it_no_longer_moves_sideways(nao):
@@ -151,6 +151,32 @@ def test_a_foot_lands_once_it_no_longer_moves_sideways(nao):
     assert waiting.record["stance_slip_mm"] <= 3.0
     # The wait is time the swing gave up.
     assert waiting.record["swing_limited_s"] > at_once.record["swing_limited_s"] + 0.1
+
+
+def test_a_landed_foot_is_reanchored_once_when_it_touches_and_once_when_it_carries(nao):
+    sole_ids = [nao.pin_frame_id(s) for s in nao_constants.SOLE_SITES.values()]
+    anchor = SupportAnchor(nao, sole_ids, 0.02)
+
+    def state(right_share: float) -> RobotState:
+        return RobotState(
+            time_s=0.0,
+            q_rad=nao.stand_joints_rad(),
+            torso_quat_wxyz=np.array([1.0, 0, 0, 0]),
+            gyro_torso_rad_s=np.zeros(3),
+            accel_torso_m_s2=np.array([0, 0, 9.81]),
+            fsr_left_n=np.full(4, 13.0 * (1.0 - right_share)),
+            fsr_right_n=np.full(4, 13.0 * right_share),
+        )
+
+    anchor.landed(1)
+    shares = [0.0, 0.02, 0.06, 0.08, 0.06, 0.2, 0.35, 0.4]
+    picked = [anchor.observe(state(share), double_support=True) for share in shares]
+    assert picked == [None, None, 1, None, None, None, 1, None]
+    # Without the touch rule only the loaded foot is re-anchored.
+    anchor = SupportAnchor(nao, sole_ids, 0.02, ReanchorConfig(touch_fraction=None))
+    anchor.landed(1)
+    picked = [anchor.observe(state(share), double_support=True) for share in shares]
+    assert picked == [None, None, None, None, None, None, 1, None]
 
 
 def test_the_reanchored_sole_is_the_other_sole_moved_by_the_measured_relative_pose(nao):

@@ -19,10 +19,11 @@ apart, and as turned, as the measured ones.
 
 - *touchdown*: the swing foot, once the contact phase is back in double support and its FSRs
   read at least ``loaded_fraction`` of both feet's total (a foot in the air or still sliding
-  in is not where it will stand); with ``follow_landing``, also on every tick before that, so
-  the plan follows the landed foot as it settles (a plan that held it where the swing had
-  aimed it dragged the barely loaded foot along the floor for as long as the robot stood on
-  the other one);
+  in is not where it will stand); and before that once, as soon as its FSRs read
+  ``touch_fraction`` of the total (a plan that held it where the swing had aimed it dragged
+  the barely loaded foot along the floor for as long as the robot stood on the other one; one
+  that followed it on every tick added the leg's servo offset to the plan each tick, and the
+  foot drifted);
 - *a stance foot that unloaded*: in double support, foot ``b``'s FSRs read less than
   ``unloaded_fraction`` of the total for at least ``unloaded_s``; when it carries at least
   ``loaded_fraction`` again, it is re-anchored.
@@ -51,7 +52,7 @@ class ReanchorConfig:
 
     unloaded_fraction: float = 0.1
     loaded_fraction: float = 0.3
-    follow_landing: bool = True
+    touch_fraction: float | None = 0.05
     unloaded_s: float = 0.04
     tolerance_m: float = 0.001
     tolerance_rad: float = math.radians(0.5)
@@ -95,15 +96,15 @@ class SupportAnchor:
         self.count = 0
 
     def landed(self, foot: int) -> None:
-        """Foot ``foot`` has just been put down in the plan: re-anchor it once it carries (and,
-        with ``follow_landing``, until then)."""
+        """Foot ``foot`` has just been put down in the plan: re-anchor it when it touches and
+        once it carries."""
         self._unloaded_ticks[foot] = max(1, round(self.config.unloaded_s / self.dt_s))
-        self._landing[foot] = self.config.follow_landing
+        self._landing[foot] = self.config.touch_fraction is not None
 
     def observe(self, state: RobotState, double_support: bool) -> int | None:
         """Take this tick's measurements; returns the foot (0 left, 1 right) to re-anchor (one
-        that unloaded in double support and now carries again, or a landed foot still
-        settling), or None."""
+        that unloaded in double support and now carries again, or a landed foot that touches),
+        or None."""
         q = np.asarray(state.q_rad, dtype=float)
         self._q_meas = q.copy() if np.all(np.isfinite(q)) else None
         forces = np.array([_load_n(state.fsr_left_n), _load_n(state.fsr_right_n)], dtype=float)
@@ -122,8 +123,9 @@ class SupportAnchor:
                     reloaded = k
                 self._unloaded_ticks[k] = 0
                 self._landing[k] = False
-            if double_support and self._landing[k]:
+            if double_support and self._landing[k] and share >= cfg.touch_fraction:
                 reloaded = k
+                self._landing[k] = False
         return reloaded
 
     def placement(self, foot: int, soles_world: list[pin.SE3]) -> pin.SE3 | None:
