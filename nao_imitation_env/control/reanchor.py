@@ -20,10 +20,8 @@ apart, and as turned, as the measured ones.
 - *touchdown*: the swing foot, once the contact phase is back in double support and its FSRs
   read at least ``loaded_fraction`` of both feet's total (a foot in the air or still sliding
   in is not where it will stand); and before that once, as soon as its FSRs read
-  ``touch_fraction`` of the total (a plan that held it where the swing had aimed it dragged
-  the barely loaded foot along the floor for as long as the robot stood on the other one; one
-  that followed it on every tick added the leg's servo offset to the plan each tick, and the
-  foot drifted);
+  ``touch_fraction`` of the total (a plan that holds it where the swing aimed it drags the
+  barely loaded foot along the floor while the robot stands on the other one);
 - *a stance foot that unloaded*: in double support, foot ``b``'s FSRs read less than
   ``unloaded_fraction`` of the total for at least ``unloaded_s``; when it carries at least
   ``loaded_fraction`` again, it is re-anchored.

@@ -24,8 +24,8 @@ minimise
 
 ``L`` (``moment_length_m``) prices a moment like a force at that lever arm: at a few cm the
 load divides as between two supports under the sole centres, by where the CoM stands between
-the feet. The plain minimum norm (``L`` = 1 m) divides it about evenly wherever the CoM is: a
-leg about to lift was commanded to carry half the robot, and lifted with some 40 % of it.
+the feet. The plain minimum norm (``L`` = 1 m) divides it about evenly wherever the CoM is, so
+a leg about to lift is commanded to carry half the robot and lifts still loaded.
 
 **Lead** ``T_lead`` (arms and head only): the servo lag ``kd / kp``. The legs are not led:
 their lag is shorter and their plan is the balance. ``q_dot_plan`` is taken over the last two
@@ -73,7 +73,7 @@ class ServoFeedforward:
         stiffness_nm_per_rad: tuple[float, float] | None,
         lead_s: float,
         dt_s: float,
-        moment_length_m: float = 0.02,
+        moment_length_m: float,
     ) -> None:
         legs = np.array([name in leg_joints for name in JOINT_NAMES])
         self._model = model
