@@ -169,7 +169,7 @@ def latency_parts(record, start_s: float) -> tuple[float, float, float, float]:
     loop having it, the controller), and the age of the robot state when the pose was taken."""
     st = record.stages_s
     arrival = record.pose.arrival_s
-    read_end = start_s + record.time_s + st["read_wait"] + st["state"]
+    read_end = start_s + record.time_s + st["state"]
     ready = read_end + st["prepare"]
     taken = ready + st["pose_wait"]
     return max(0.0, ready - arrival), taken - max(ready, arrival), st["control"], taken - read_end

@@ -63,15 +63,15 @@ def test_ticks_take_fresh_poses_while_the_stream_runs_and_never_wait_on_a_silent
 
     def fresh(r) -> bool:
         """The tick's pose arrived after the tick had read the robot state."""
-        read_end_s = loop.start_s + r.time_s + r.stages_s["read_wait"] + r.stages_s["state"]
+        read_end_s = loop.start_s + r.time_s + r.stages_s["state"]
         return r.latency_s is not None and r.pose.arrival_s > read_end_s
 
     def keep(lp: RealtimeLoop) -> None:  # quick: it is part of the tick's work
         # Room: the time the tick planned with for its read and for the work after the pose
         # left a whole stream period to wait in, and it started on time. An overloaded machine
         # leaves none (the window shrinks to keep the ticks in their period).
-        read_s, after_s = lp.pose_window.budgets_s()
-        spare_s = lp.period_s - lp.config.tick_margin_s - read_s - after_s - lp.last.lateness_s
+        b = lp.pose_window.budgets
+        spare_s = lp.period_s - lp.config.tick_margin_s - b.read - b.after - lp.last.lateness_s
         roomy = lp.last.mode == Mode.IMITATING and spare_s > 1.0 / STREAM_HZ
         records.append((lp.last, roomy))
         counts["roomy"] += roomy
@@ -108,7 +108,7 @@ def test_ticks_take_fresh_poses_while_the_stream_runs_and_never_wait_on_a_silent
         due = loop.start_s + r.time_s - r.lateness_s
         assert r.wait_until_s <= due + period - loop.config.tick_margin_s
         taken = loop.start_s + r.time_s
-        taken += sum(r.stages_s[k] for k in ("read_wait", "state", "prepare", "pose_wait"))
+        taken += sum(r.stages_s[k] for k in ("state", "prepare", "pose_wait"))
         assert taken <= r.wait_until_s + 0.05
 
     # Silent: once stale no tick waits, neither for the read nor for a pose; nor before the
@@ -121,7 +121,7 @@ def test_ticks_take_fresh_poses_while_the_stream_runs_and_never_wait_on_a_silent
     assert all(r.mode == Mode.STANDBY for r in calibrating)
     for r in stale + calibrating:
         assert r.wait_until_s is None
-        assert r.stages_s["read_wait"] < 0.01  # no idling before the read (µs, not ms)
+        assert 0.0 <= r.lateness_s < 0.01  # read at the due time: no reading ahead, no idling
 
     # Taken fresh: with room to wait, most ticks' poses arrived after they had read the robot
     # state (some miss: a read slower than its budget, a streamer late on a loaded machine);

@@ -4,7 +4,9 @@ Every tick of a :class:`~nao_imitation_env.realtime.scheduler.FixedRateScheduler
 of the transport), top to bottom::
 
     if a pose of the stream is expected within the tick's window (:mod:`.pose_window`):
-        idle until just before it is expected
+        idle until just before it is expected  # which may be a little before the due time
+    else:
+        idle until the due time
     state = transport.read_state()             # encoders, IMU, FSRs
     controller.prepare(state)                  # when imitating: the work without the pose
     pose  = the first pose that arrives after the read, waited for until the window's end
@@ -100,12 +102,8 @@ class LoopConfig:
         dry_run: the transport sends nothing; status lines say so.
         wait_for_pose: a tick waits, bounded, for the stream's next pose (module docstring);
             False: it takes the newest pose at once.
-        tick_margin_s: a waiting tick's work ends this long before the next tick is due. With
-            50 Hz ticks a 60 Hz stream's poses fall at five phases of the period, and a tick's
-            window (the period less the work after the pose and this margin) holds one for
-            every phase only while the two stay under a tick period less a stream period
-            (3.3 ms): 0.5 ms does that on a machine with time to spare, but leaves less room
-            for a tick that runs long on a loaded one.
+        tick_margin_s: a waiting tick's work ends this long before the next tick is due: room
+            for a tick that runs long on a loaded machine.
     """
 
     stale_s: float = 0.2
@@ -134,9 +132,11 @@ def transport_fault(exc: BaseException) -> str | None:
 
 @dataclass
 class TickRecord:
-    """What one tick did (for the recorder and the status line). Times are clock seconds;
-    ``wait_until_s`` is the end of the window the tick waited for its pose in (None: it did not
-    wait), ``tick_s`` its busy time (without the waits)."""
+    """What one tick did (for the recorder and the status line). ``time_s`` is when it read the
+    robot (since the session's start) and ``lateness_s`` how long after its due time (negative:
+    a tick that reads ahead of a pose due early in its window); ``wait_until_s`` is the end of
+    the window the tick waited for its pose in (clock seconds; None: it did not wait),
+    ``tick_s`` its busy time (without the waits)."""
 
     index: int
     time_s: float
@@ -253,7 +253,7 @@ class RealtimeLoop:
                     reason = self._tick(due)
                     if reason is not None:
                         break
-                    due = self.scheduler.wait()
+                    due = self.scheduler.advance()
         except NaoImitationError as exc:
             reason = transport_fault(exc)
             if reason is None:
@@ -277,8 +277,7 @@ class RealtimeLoop:
         cfg, clock = self.config, self.clock
         t0 = clock()
         plan = self._pose_plan(due_s, t0)
-        if plan is not None and plan[0] > t0:  # idle until the read is due
-            time.sleep(max(0.0, plan[0] - clock()))
+        self.scheduler.sleep_until(due_s if plan is None else plan.read_at_s)
         t1 = clock()
         state = self.transport.read_state()
         t2 = clock()
@@ -298,8 +297,8 @@ class RealtimeLoop:
         pose = self.source.poll(t3)
         if plan is not None and (pose is None or pose.arrival_s <= t2):
             forecast = self.source.forecast(t3)
-            if forecast is not None and forecast[0] <= plan[1]:
-                pose = self.source.wait_for_pose(t2, plan[1])
+            if forecast is not None and forecast[0] <= plan.until_s:
+                pose = self.source.wait_for_pose(t2, plan.until_s)
             else:
                 plan = None  # nothing more will come in time: this tick did not wait
         t4 = clock()
@@ -325,7 +324,7 @@ class RealtimeLoop:
         latency = processing = None
         if used is not None and used is not self._latency_pose:
             latency = t5 - used.arrival_s
-            processing = t5 - max(t0, used.arrival_s)
+            processing = t5 - max(t1, used.arrival_s)
             self._latency_pose = used
         info = self.controller.last if self.mode == Mode.IMITATING else None
         self._keep_hand_targets(info)
@@ -338,11 +337,11 @@ class RealtimeLoop:
             "send": t6 - t5,
             "transport_tick": t7 - t6,
         }
-        waited = t1 - t0 + (0.0 if plan is None else t4 - t3)
+        pose_wait = 0.0 if plan is None else t4 - t3
         record = TickRecord(
             index=self.scheduler.ticks - 1,
-            time_s=t0 - self.start_s,
-            lateness_s=t0 - due_s,
+            time_s=t1 - self.start_s,
+            lateness_s=t1 - due_s,
             mode=self.mode,
             state=state,
             command=command,
@@ -352,8 +351,8 @@ class RealtimeLoop:
             support_phase=-1 if info is None else int(info.support_phase),
             residual_com_m=residual,
             stages_s=stages,
-            tick_s=t7 - t0 - waited,
-            wait_until_s=None if plan is None else plan[1],
+            tick_s=t7 - t1 - pose_wait,
+            wait_until_s=None if plan is None else plan.until_s,
         )
         self.last = record
         if self.recorder is not None:
@@ -363,12 +362,15 @@ class RealtimeLoop:
         self._report(record)
         reason = self._check_stop(now)
         t8 = clock()
-        self.pose_window.note(t3 - t1, t8 - t4 if self.mode == Mode.IMITATING else None)
+        if self.mode == Mode.IMITATING:
+            self.pose_window.note(t3 - t1, t5 - t4, t8 - t4)
+        else:
+            self.pose_window.note(t3 - t1, None, None)
         self.garbage.collect()  # in the period's spare time, as the recorder's work
         if self.recorder is not None:
-            self.recorder.work(due_s + self.period_s - cfg.tick_margin_s)
+            self.recorder.work(self.pose_window.spare_until_s(due_s + self.period_s))
         end = clock()
-        record.tick_s = end - t0 - waited
+        record.tick_s = end - t1 - pose_wait
         self.stats.tick(record.tick_s, stages, latency, processing, end - due_s)
         return reason
 

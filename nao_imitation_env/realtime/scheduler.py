@@ -1,9 +1,10 @@
 """A fixed-rate tick scheduler on the monotonic clock.
 
-Tick ``k`` is due at ``t_0 + k T``. :meth:`FixedRateScheduler.wait` sleeps until the next due
-time and returns it. A tick that could only start more than one period after its due time is a
-*deadline miss*: it is counted, and the schedule carries on from the next period boundary after
-now (the missed slots are skipped, so late ticks never run back to back to catch up).
+Tick ``k`` is due at ``t_0 + k T``. :meth:`FixedRateScheduler.advance` moves to the next due time
+and returns it; :meth:`FixedRateScheduler.wait` also sleeps until then. A tick that could only
+start more than one period after its due time is a *deadline miss*: it is counted, and the
+schedule carries on from the next period boundary after now (the missed slots are skipped, so
+late ticks never run back to back to catch up).
 """
 
 from __future__ import annotations
@@ -51,6 +52,19 @@ class FixedRateScheduler:
 
     def wait(self) -> float:
         """Sleep until the next tick is due; returns its due time (clock seconds)."""
+        due = self.advance()
+        self.sleep_until(due)
+        self.last_lateness_s = max(0.0, self._clock() - due)
+        return due
+
+    def sleep_until(self, t_s: float) -> None:
+        """Sleep until the clock reads ``t_s`` (at once if it is past)."""
+        while (left := t_s - self._clock()) > 0.0:
+            self._sleep(left)
+
+    def advance(self) -> float:
+        """The next tick's due time (clock seconds), without sleeping; counts a deadline miss and
+        skips the missed slots if now is more than a period past it."""
         if self._t0 is None:
             return self.start()
         self._k += 1
@@ -62,8 +76,5 @@ class FixedRateScheduler:
             self.skipped_periods += k - self._k
             self._k = k
             due = self._t0 + k * self.period_s
-        while (left := due - self._clock()) > 0.0:
-            self._sleep(left)
         self.ticks += 1
-        self.last_lateness_s = max(0.0, self._clock() - due)
         return due
