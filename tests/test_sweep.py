@@ -37,9 +37,16 @@ def truncated(meri, tmp_path) -> Path:
     return path
 
 
+def as_in_a_terminal() -> None:
+    """SIGINT handled as by a terminal's foreground job, also when the tests run as a background
+    job (whose children inherit an ignored SIGINT, which ``evaluate`` keeps ignoring)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def evaluate(*args, **popen) -> subprocess.CompletedProcess | subprocess.Popen:
     command = [sys.executable, "-m", "nao_imitation_env.cli", "evaluate", *map(str, args)]
     if popen:
+        popen.setdefault("preexec_fn", as_in_a_terminal)
         return subprocess.Popen(command, cwd=PROJECT_ROOT, text=True, **popen)
     return subprocess.run(command, capture_output=True, text=True, cwd=PROJECT_ROOT, timeout=600)
 
