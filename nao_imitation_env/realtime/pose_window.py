@@ -17,9 +17,9 @@ A window that holds no expected pose (``P > T``, a loaded machine), a silent str
 started more than ``CATCH_UP_S`` late: no wait, the tick starts at ``t_k`` and takes the newest
 pose (at once, if that one arrived in the window).
 
-``r``, ``h`` and ``c`` are the ``QUANTILE`` of the last ``HISTORY`` ticks (``h`` and ``c`` of
-those that ran the controller, a quarter and half a period before any; ``r`` with
-``READ_SLACK_S`` more), so the window moves on its own when the machine is loaded or a tick does
+``h`` and ``c`` are the ``QUANTILE`` of the last ``HISTORY`` ticks that ran the controller (a
+quarter and half a period before any), ``r`` the ``READ_QUANTILE`` of the last ``HISTORY`` ticks
+with ``READ_SLACK_S`` more (a read that overruns its budget makes the pose wait for it), so the window moves on its own when the machine is loaded or a tick does
 more (a viewer, a video).
 """
 
@@ -33,6 +33,8 @@ from dataclasses import dataclass
 HISTORY = 50
 #: Quantile of the history a budget covers.
 QUANTILE = 0.9
+#: Quantile the read's budget covers: a read that overruns makes the pose wait for it.
+READ_QUANTILE = 0.98
 #: Kept on top of the read's quantile, s, so that the read most often ends before the pose.
 READ_SLACK_S = 0.0005
 #: A tick that starts this much after its due time does not wait, s: it catches up (after a
@@ -121,13 +123,13 @@ class PoseWindow:
             self._after.append(after_s)
         b = self.budgets
         self.budgets = Budgets(
-            _quantile(self._read) + READ_SLACK_S,
+            _quantile(self._read, READ_QUANTILE) + READ_SLACK_S,
             _quantile(self._handover) if self._handover else b.handover,
             _quantile(self._after) if self._after else b.after,
         )
 
 
-def _quantile(values: deque[float]) -> float:
-    """The ``QUANTILE`` of ``values`` (the nearest lower rank; a few tens of values)."""
+def _quantile(values: deque[float], quantile: float = QUANTILE) -> float:
+    """The ``quantile`` of ``values`` (the nearest lower rank; a few tens of values)."""
     ranked = sorted(values)
-    return ranked[int(QUANTILE * (len(ranked) - 1))]
+    return ranked[int(quantile * (len(ranked) - 1))]
