@@ -59,6 +59,22 @@ def test_a_tick_over_a_period_late_is_one_miss_and_the_schedule_skips_ahead():
     assert sched.deadline_misses == 1
 
 
+def test_advance_gives_the_due_time_without_sleeping_and_counts_a_miss_alike():
+    clock = SimClock()
+    sched = FixedRateScheduler(0.02, clock, clock.sleep)
+    t0 = sched.start()
+    clock.now += 0.005
+    assert sched.advance() == pytest.approx(t0 + 0.02)
+    assert clock.now == pytest.approx(t0 + 0.005)  # a tick may start its work before it is due
+    sched.sleep_until(t0 + 0.012)
+    assert clock.now == pytest.approx(t0 + 0.012)
+    sched.sleep_until(t0 + 0.001)  # past: at once
+    assert clock.now == pytest.approx(t0 + 0.012)
+    clock.now = t0 + 0.065  # the tick due at +40 ms could only start at +65 ms
+    assert sched.advance() == pytest.approx(t0 + 0.08)
+    assert sched.deadline_misses == 1 and sched.skipped_periods == 2  # the +40 and +60 slots
+
+
 def test_a_bad_period_is_refused():
     with pytest.raises(ValueError):
         FixedRateScheduler(0.0)

@@ -19,8 +19,8 @@ pose (at once, if that one arrived in the window).
 
 ``h`` and ``c`` are the ``QUANTILE`` of the last ``HISTORY`` ticks that ran the controller (a
 quarter and half a period before any), ``r`` the ``READ_QUANTILE`` of the last ``HISTORY`` ticks
-with ``READ_SLACK_S`` more (a read that overruns its budget makes the pose wait for it), so the window moves on its own when the machine is loaded or a tick does
-more (a viewer, a video).
+with ``READ_SLACK_S`` more (a read that overruns its budget makes the pose wait for it), so the
+window moves on its own when the machine is loaded or a tick does more (a viewer, a video).
 """
 
 from __future__ import annotations
