@@ -10,13 +10,14 @@ the take's rate, 60 Hz as Awinda, or resampled, 240 Hz as an MVN Link suit), thi
 the real-time loop (listener -> controller -> NaoqiTransport), ``nao-imitate standin`` is the
 robot (libqi, MuJoCo). ``--no-wait``: the ticks take the newest pose at once instead of waiting
 for the next one; ``--tick-margin-ms``: the margin a waiting tick's work keeps before the next
-tick (``LoopConfig.tick_margin_s``). Printed: tick time (compute per tick, without its waits)
-and when the tick's work ended after its due time; latency (command handed to the transport
-minus the arrival of the datagram whose pose it used) and its parts: before the tick was ready
-for the pose (the pose waiting for a tick and its sensor read), from the pose to the loop
-taking it, and the controller (its thread's CPU time and time preempted); median, p99 and max,
-and the deadline misses; beside them the blocking ``setAngles`` round trip of 24 joints to the
-same stand-in, measured in the same run (``bench_naoqi.measure``).
+tick (``LoopConfig.tick_margin_s``). Printed: tick time (compute per tick, without its waits),
+when the tick's work ended and when its command was handed over, after its due time; latency
+(command handed to the transport minus the arrival of the datagram whose pose it used) and its
+parts: before the tick was ready for the pose (the pose waiting for a tick and its sensor read),
+from the pose to the loop taking it, and the controller (its thread's CPU time and time
+preempted); median, p99 and max, and the deadline misses; beside them the blocking
+``setAngles`` round trip of 24 joints to the same stand-in, measured in the same run
+(``bench_naoqi.measure``).
 """
 
 from __future__ import annotations
@@ -124,6 +125,11 @@ def main() -> None:
         ("baseline: setAngles 24 joints, blocking", baseline),
     ):
         print(row(name, np.median(v), np.percentile(v, 99), v.max()))
+    handover = np.array([handover_after_due_s(rec) for rec in counted]) * 1e3
+    print(
+        f"command handed over after its tick's due time: median {np.median(handover):6.3f} ms, "
+        f"earliest {handover.min():6.3f} ms, 1st percentile {np.percentile(handover, 1):6.3f} ms"
+    )
     fresh = np.mean(parts[:, 0] == 0.0)
     print(
         f"poses used {len(counted)} of {r['ticks']} ticks; {100 * fresh:.1f} % of them arrived "
@@ -173,6 +179,13 @@ def latency_parts(record, start_s: float) -> tuple[float, float, float, float]:
     ready = read_end + st["prepare"]
     taken = ready + st["pose_wait"]
     return max(0.0, ready - arrival), taken - max(ready, arrival), st["control"], taken - read_end
+
+
+def handover_after_due_s(record) -> float:
+    """When the tick handed its command to the transport, after its due time, s (negative:
+    before it, a tick that read ahead of a pose due early in its window)."""
+    st = record.stages_s
+    return record.lateness_s + st["state"] + st["prepare"] + st["pose_wait"] + st["control"]
 
 
 if __name__ == "__main__":
