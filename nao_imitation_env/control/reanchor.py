@@ -21,7 +21,7 @@ apart, and as turned, as the measured ones.
   read at least ``loaded_fraction`` of both feet's total (a foot in the air or still sliding
   in is not where it will stand); and before that once, as soon as its FSRs read
   ``touch_fraction`` of the total (a plan that holds it where the swing aimed it drags the
-  barely loaded foot along the floor while the robot stands on the other one);
+  barely loaded foot along the floor while the robot stands on the other one; None: not);
 - *a stance foot that unloaded*: in double support, foot ``b``'s FSRs read less than
   ``unloaded_fraction`` of the total for at least ``unloaded_s``; when it carries at least
   ``loaded_fraction`` again, it is re-anchored.
