@@ -127,6 +127,15 @@ def test_servos_masses_and_friction_are_changed_in_the_mujoco_model(nao):
     kp_legs = m.actuator_gainprm[legs & cool, 0]
     assert kp_legs.min() >= 21.1 * 0.7 - 1e-9 and kp_legs.max() <= 60.0 * 1.3 + 1e-9
     assert np.all(m.actuator_gainprm[~legs & cool, 0] >= 21.1 * 0.7 - 1e-9)
+    # The legs' gain is one draw for the robot: without the per-joint spread every leg servo
+    # has the same factor, and it differs between robots.
+    even = RobotWorldRanges(stiffness_scale=(1.0, 1.0))
+    factors = []
+    for seed in range(4):
+        leg_factor = MujocoTransport(nao, seed=seed, world=even).world.stiffness_scale[legs]
+        assert np.all(leg_factor == leg_factor[0]) and 21.1 / 60.0 <= leg_factor[0] <= 1.0
+        factors.append(leg_factor[0])
+    assert len(set(factors)) == 4
     # Hot motors (over 60 C at the start) lose stiffness and torque; the battery scales all.
     hot = w.motor_start_c > 60.0
     assert hot.any() and np.all(derating[hot] < 1.0) and np.all(derating >= 0.7)

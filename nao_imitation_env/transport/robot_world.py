@@ -17,8 +17,10 @@ command latency              20 to 40 ms         ALMotion's 20 ms cycle plus one
 servo stiffness (kp)         x0.7 to x1.3        assumed (the issue's range): gains not published
 leg servo stiffness          x0.35 to x1.0 of    the model's leg kp 60 is assumed; the one gain
                              the model's 60      identified publicly (HULKs, NAO V6) is 21.1 =
-                             N m/rad, then the   x0.35: the range spans the two. Arms and head use
-                             x0.7-1.3 above      21.1 already
+                             N m/rad, one draw   x0.35: the range spans the two. One draw for all
+                             for both legs, then leg servos: the gain is the robot's (its motor
+                             the x0.7-1.3 above  boards and gears), the spread between joints
+                             per joint           is the x0.7-1.3. Arms and head use 21.1 already
 servo lag (kv, damping)      x0.7 to x1.3        assumed, as stiffness
 motor torque-speed line      stall torque to 0   DC motor physics with published figures: the
                              at the no-load      joint velocity limits are the motors' no-load
@@ -224,7 +226,7 @@ class RobotWorld:
 
         latency = float(uni(r.latency_s))
         stiffness = uni(r.stiffness_scale, n_actuators)
-        legs = uni(r.leg_stiffness_scale, n_actuators)
+        legs = uni(r.leg_stiffness_scale)  # one gain for the robot's legs, not per joint
         if leg is not None:
             stiffness = np.where(leg, stiffness * legs, stiffness)
         lag = uni(r.lag_scale, n_actuators)
