@@ -17,7 +17,8 @@ from nao_imitation_env.evaluation.episode import run_episode
 from nao_imitation_env.evaluation.policy import PolicyError, load_policy
 from nao_imitation_env.policy.export import export_sb3
 from nao_imitation_env.policy.mlp import MlpPolicy
-from nao_imitation_env.policy.runner import load_sb3
+from nao_imitation_env.policy.normalization import ObsNormalization
+from nao_imitation_env.policy.runner import load_runner, load_sb3
 
 SHORT_TAKE = PROJECT_ROOT / "mocap" / "demo" / "weight_shift_left.mvnx"
 TIMING = ("step_ms_median", "step_ms_p99", "policy")
@@ -123,7 +124,18 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
     assert type(load_sb3(out / "model.zip")).__name__ == "PPO"
     card = json.loads((out / "policy.json").read_text())
     assert card["algo"] == "ppo" and card["world"] == "robot" and card["observation_size"] == 75
-    MlpPolicy.load(out / "policy.npz")
+    # Trained behind VecNormalize: its observation statistics are beside model.zip and in
+    # policy.npz, and both forward passes apply them.
+    norm = ObsNormalization.beside(out / "model.zip")
+    assert not norm.is_identity and card["observation_normalised"] and record["normalize"]
+    model, mlp = load_sb3(out / "model.zip"), MlpPolicy.load(out / "policy.npz")
+    np.testing.assert_array_equal(mlp.obs_mean, norm.mean)
+    obs = np.random.default_rng(0).normal(0.0, 0.05, (20, 75)).astype(np.float32)
+    sb3 = load_runner(out / "model.zip", 0.02).act
+    for o in obs:
+        expected = model.predict(norm.apply(o), deterministic=True)[0]
+        np.testing.assert_allclose(mlp.action(o), expected, atol=1e-5)
+        np.testing.assert_allclose(sb3(o), expected, atol=1e-5)
     # A bad take list is one clear line and exit code 1 (the later --takes wins).
     assert train_residual.main([*argv, "--takes", str(tmp_path / "none.mvnx")]) == 1
 
@@ -144,8 +156,9 @@ def test_shipped_policies_fit_the_env_and_carry_a_model_card():
         assert model.action_space == env.action_space
         mlp = MlpPolicy.load(folder / "policy.npz")
         obs = env.observation_space.sample()
+        norm = ObsNormalization.beside(folder / "model.zip")
         np.testing.assert_allclose(
-            mlp.action(obs), model.predict(obs, deterministic=True)[0], atol=1e-5
+            mlp.action(obs), model.predict(norm.apply(obs), deterministic=True)[0], atol=1e-5
         )
         card = (folder / "README.md").read_text()
         assert all(s in card for s in sections), f"{folder.name}: model card lacks a section"

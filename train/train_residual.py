@@ -16,6 +16,12 @@ override them. Writes, under ``--out`` (default ``runs/<name>``):
 - ``training.json``: what the model card needs: algorithm, hyperparameters, takes (file stems),
   speeds, seed, steps, wall time, library versions.
 
+With ``"normalize": true`` (the config's default) the environments run behind SB3's
+``VecNormalize``: observations and rewards normalised by running statistics, whose
+observation part is saved as ``obs_normalization.npz`` beside ``model.zip`` and goes into
+``policy.npz``. Without it the CoM and CoP entries (cm, in m) reach the network a hundred
+times smaller than the joint velocities.
+
 Environments run in ``SubprocVecEnv`` worker processes when there is more than one (default:
 one per core), else in-process. Everything is seeded from ``--seed`` (environment draws and
 network initialisation); SB3 on CPU with one environment repeats a run exactly, more workers
@@ -152,7 +158,7 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     import stable_baselines3 as sb3
     import torch
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     from nao_imitation_env.envs.nao_imitation import default_takes
     from nao_imitation_env.evaluation.takes import resolve_takes
@@ -164,6 +170,9 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     world = config.get("world", "nominal")
     fns = [make_env_fn(takes, speeds, rank, seed, world) for rank in range(n_envs)]
     env = SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
+    if config.get("normalize", False):
+        gamma = float(config.get(config["algo"], {}).get("gamma", 0.99))
+        env = VecNormalize(env, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=gamma)
     out.mkdir(parents=True, exist_ok=True)
     model = build_model(config, env, out / "tb")
     every = max(1, int(config["checkpoint_every"]) // n_envs)
@@ -197,10 +206,15 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     }
     (out / "training.json").write_text(json.dumps(record, indent=2) + "\n")
     from nao_imitation_env.policy.export import export_sb3
+    from nao_imitation_env.policy.normalization import ObsNormalization
 
-    keys = ("algo", "env_id", "world", "takes", "speeds", "seed", "num_timesteps")
+    normalization = ObsNormalization.of_vec_normalize(env)
+    if not normalization.is_identity:
+        normalization.save(out)  # for model.zip; policy.npz carries it itself
+    keys = ("algo", "env_id", "world", "takes", "speeds", "seed", "num_timesteps", "normalize")
     card = {k: record[k] for k in keys if k in record}
-    export_sb3(model, out, card=card)  # policy.npz + policy.json: the numpy forward pass
+    # policy.npz + policy.json: the numpy forward pass
+    export_sb3(model, out, card=card, normalization=normalization)
     return model_path
 
 

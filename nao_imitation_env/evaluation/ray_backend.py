@@ -131,12 +131,20 @@ class RayBackend:
 
 
 def _policy_bytes(name: str):
-    """The policy file's bytes in the object store (a missing file is the worker's error)."""
+    """The policy file's bytes in the object store (a missing file is the worker's error).
+
+    An SB3 .zip trained behind an observation normalisation is refused: its normalisation is a
+    second file, which the workers would not get; its ``policy.npz`` holds both."""
     import ray
 
+    from nao_imitation_env.policy.errors import PolicyError
+    from nao_imitation_env.policy.normalization import ObsNormalization
     from nao_imitation_env.policy.runner import policy_file
 
+    path = policy_file(name)
+    if path.suffix == ".zip" and not ObsNormalization.beside(path).is_identity:
+        raise PolicyError(f"{path}: trained with observation normalisation; run its policy.npz")
     try:
-        return ray.put(policy_file(name).read_bytes())
+        return ray.put(path.read_bytes())
     except OSError:
         return None

@@ -3,8 +3,9 @@
 Needs Stable-Baselines3 and torch (the ``train`` extra); what it writes needs neither. The
 exported forward pass is SB3's deterministic ``predict``: for PPO and A2C the Gaussian mean of
 ``action_net(policy_net(obs))`` clipped to the action space [-1, 1]; for SAC the actor's
-``tanh(mu(latent_pi(obs)))``. SB3's ``VecNormalize`` statistics, when given, become the
-observation normalisation.
+``tanh(mu(latent_pi(obs)))``. The observation normalisation the model was trained behind
+(:class:`~.normalization.ObsNormalization`; for a ``model.zip``, the ``obs_normalization.npz``
+beside it) goes into the file with it.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 from nao_imitation_env.policy.errors import PolicyError
 from nao_imitation_env.policy.mlp import MlpPolicy
+from nao_imitation_env.policy.normalization import ObsNormalization
 from nao_imitation_env.policy.observation import OBS_SIZE, OBSERVATION_LAYOUT
 
 
@@ -41,8 +43,11 @@ def _linear_layers(modules, where: str) -> tuple[list[tuple[np.ndarray, np.ndarr
     return layers, (activations.pop() if activations else "tanh")
 
 
-def sb3_to_arrays(model: Any, action_scale_m: np.ndarray, vec_normalize: Any = None) -> dict:
-    """The arrays of ``policy.npz`` (see :mod:`.mlp`) for an SB3 ``model``."""
+def sb3_to_arrays(
+    model: Any, action_scale_m: np.ndarray, normalization: ObsNormalization | None = None
+) -> dict:
+    """The arrays of ``policy.npz`` (see :mod:`.mlp`) for an SB3 ``model`` trained behind
+    ``normalization`` (None: none)."""
     import torch.nn as nn
 
     policy = model.policy
@@ -63,20 +68,16 @@ def sb3_to_arrays(model: Any, action_scale_m: np.ndarray, vec_normalize: Any = N
         squash = "clip"
     else:
         raise PolicyError(f"{where}: not an MLP actor-critic or SAC policy")
+    norm = normalization or ObsNormalization.identity()
     arrays: dict[str, np.ndarray] = {
         "layout": np.array(OBSERVATION_LAYOUT),
         "activation": np.array(activation),
         "squash": np.array(squash),
-        "obs_mean": np.zeros(OBS_SIZE),
-        "obs_std": np.ones(OBS_SIZE),
-        "obs_clip": np.array(np.inf),
+        "obs_mean": norm.mean,
+        "obs_std": norm.std,
+        "obs_clip": np.array(norm.clip),
         "action_scale": np.asarray(action_scale_m, dtype=np.float64).reshape(2),
     }
-    if vec_normalize is not None and getattr(vec_normalize, "norm_obs", False):
-        rms = vec_normalize.obs_rms
-        arrays["obs_mean"] = np.asarray(rms.mean, dtype=np.float64)
-        arrays["obs_std"] = np.sqrt(np.asarray(rms.var, dtype=np.float64) + vec_normalize.epsilon)
-        arrays["obs_clip"] = np.array(float(vec_normalize.clip_obs))
     for k, (w, b) in enumerate(hidden + head):
         arrays[f"w{k}"], arrays[f"b{k}"] = w, b
     return arrays
@@ -87,17 +88,21 @@ def export_sb3(
     folder: str | os.PathLike,
     action_scale_m: float = 0.02,
     card: dict[str, Any] | None = None,
+    normalization: ObsNormalization | None = None,
 ) -> Path:
     """Write ``folder/policy.npz`` and ``folder/policy.json`` for an SB3 model (or its .zip).
 
     ``action_scale_m`` is the residual bound per unit action the policy was trained with (the
-    balance filter's ``residual_bound_m``). Returns the npz path."""
+    balance filter's ``residual_bound_m``); ``normalization`` its observation normalisation
+    (default: for a .zip the one saved beside it, else none). Returns the npz path."""
     model = model_or_path
     if isinstance(model_or_path, (str, os.PathLike)):
         from nao_imitation_env.policy.runner import load_sb3
 
         model = load_sb3(model_or_path)
-    arrays = sb3_to_arrays(model, np.full(2, float(action_scale_m)))
+        if normalization is None:
+            normalization = ObsNormalization.beside(model_or_path)
+    arrays = sb3_to_arrays(model, np.full(2, float(action_scale_m)), normalization)
     mlp = MlpPolicy(arrays, name=str(folder))
     extra = {"algorithm": type(model).__name__} | (card or {})
     return mlp.save(folder, extra)

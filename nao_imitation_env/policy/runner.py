@@ -1,7 +1,8 @@
 """A residual policy for the running loop: an observer and a policy file as one callable.
 
 ``load_runner(path)`` reads ``policy.npz`` (or a folder holding it) with the numpy forward pass,
-or an SB3 ``model.zip`` (needs the ``train`` extra). Each tick, :meth:`ResidualRunner.step`
+or an SB3 ``model.zip`` (needs the ``train`` extra) with the observation normalisation saved
+beside it. Each tick, :meth:`ResidualRunner.step`
 turns the robot's measurements and the controller's last step into the residual CoM offset
 (2,) m, support frame, for the next step.
 """
@@ -20,6 +21,7 @@ import numpy as np
 from nao_imitation_env.control.state import RobotState
 from nao_imitation_env.policy.errors import PolicyError
 from nao_imitation_env.policy.mlp import POLICY_NPZ, MlpPolicy
+from nao_imitation_env.policy.normalization import ObsNormalization
 from nao_imitation_env.policy.observation import Observer, residual_from_action
 
 #: SB3 algorithms tried, in order, to load a policy file (the file does not name its class).
@@ -118,9 +120,11 @@ def load_runner(
         mlp = MlpPolicy.load(path, data)
         return ResidualRunner(mlp.action, mlp.action_scale, control_period_s, str(path))
     model = load_sb3(path, data)
+    # Bytes come without the file beside them: the sender refuses a normalised model.zip.
+    norm = ObsNormalization.beside(path) if data is None else ObsNormalization.identity()
 
     def act(obs: np.ndarray) -> np.ndarray:
-        action, _ = model.predict(obs, deterministic=True)
+        action, _ = model.predict(norm.apply(obs), deterministic=True)
         return action
 
     return ResidualRunner(act, residual_bound_m, control_period_s, str(path))
