@@ -13,6 +13,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_checker import check_env
 
 import nao_imitation_env  # noqa: F401  (registers NaoImitation-v0)
+from nao_imitation_env.envs.nao_imitation import DEFAULT_REWARD_WEIGHTS
 from nao_imitation_env.evaluation.episode import run_episode
 from nao_imitation_env.evaluation.policy import PolicyError, load_policy
 from nao_imitation_env.policy.export import export_sb3
@@ -136,6 +137,11 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
         expected = model.predict(norm.apply(o), deterministic=True)[0]
         np.testing.assert_allclose(mlp.action(o), expected, atol=1e-5)
         np.testing.assert_allclose(sb3(o), expected, atol=1e-5)
+    # A config's reward weights reach the environments.
+    make = train_residual.make_env_fn([str(SHORT_TAKE)], (2.0, 2.0), 0, 7, "robot", {"fall": 50.0})
+    weighted = make()
+    assert weighted.unwrapped.reward_weights == DEFAULT_REWARD_WEIGHTS | {"fall": 50.0}
+    weighted.close()
     # A bad take list is one clear line and exit code 1 (the later --takes wins).
     assert train_residual.main([*argv, "--takes", str(tmp_path / "none.mvnx")]) == 1
 

@@ -14,6 +14,7 @@ from nao_imitation_env.evaluation.takes import bundled_takes
 from nao_imitation_env.policy.errors import PolicyError
 from nao_imitation_env.policy.export import export_sb3, sb3_to_arrays
 from nao_imitation_env.policy.mlp import MlpPolicy
+from nao_imitation_env.policy.normalization import ObsNormalization
 from nao_imitation_env.policy.observation import OBS_SIZE, ComPreview, Observer
 from nao_imitation_env.policy.runner import load_runner
 from nao_imitation_env.robot import NaoModel
@@ -104,6 +105,40 @@ def test_files_that_are_not_a_valid_policy_are_refused(env, tmp_path):
         MlpPolicy.load(tmp_path / "text.npz")
     with pytest.raises(PolicyError, match="no such policy file"):
         MlpPolicy.load(tmp_path / "absent.npz")
+
+
+def test_a_model_zip_runs_behind_the_normalisation_saved_beside_it(env, tmp_path):
+    model = PPO("MlpPolicy", env, seed=0, device="cpu", policy_kwargs={"net_arch": [8]})
+    import torch
+
+    with torch.no_grad():
+        for p in model.policy.parameters():
+            p.copy_(0.3 * torch.randn_like(p))
+    folder = tmp_path / "p"
+    folder.mkdir()
+    model.save(str(folder / "model.zip"))
+    rng = np.random.default_rng(2)
+    norm = ObsNormalization(rng.normal(0.0, 1.0, OBS_SIZE), rng.uniform(0.01, 2.0, OBS_SIZE), 5.0)
+    norm.save(folder)
+    obs = random_obs(30)
+    expected = np.array([model.predict(norm.apply(o), deterministic=True)[0] for o in obs])
+    assert not np.allclose(expected, [model.predict(o, deterministic=True)[0] for o in obs])
+    sb3 = load_runner(folder / "model.zip", 0.02).act
+    mlp = MlpPolicy.load(export_sb3(folder / "model.zip", folder))  # reads it from beside
+    np.testing.assert_allclose([sb3(o) for o in obs], expected, atol=1e-6)
+    np.testing.assert_allclose([mlp.action(o) for o in obs], expected, atol=1e-5)
+    # A cluster gets the file's bytes alone: the head refuses to send a normalised model.zip.
+    from nao_imitation_env.evaluation.ray_backend import _policy_bytes
+
+    with pytest.raises(PolicyError, match="observation normalisation; run its policy.npz"):
+        _policy_bytes(str(folder / "model.zip"))
+    # A broken normalisation file is refused, not ignored.
+    (folder / "obs_normalization.npz").write_text("garbage")
+    with pytest.raises(PolicyError, match="obs_normalization.npz: not an observation"):
+        load_runner(folder / "model.zip", 0.02)
+    np.savez(folder / "obs_normalization.npz", mean=norm.mean, std=-norm.std, clip=5.0)
+    with pytest.raises(PolicyError, match="std and clip must be positive"):
+        load_runner(folder / "model.zip", 0.02)
 
 
 def test_observer_works_from_controller_and_robot_state_alone():

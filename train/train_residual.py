@@ -95,7 +95,12 @@ def load_config(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def make_env_fn(
-    takes: list[str] | None, speeds: tuple[float, float], rank: int, seed: int, world: str
+    takes: list[str] | None,
+    speeds: tuple[float, float],
+    rank: int,
+    seed: int,
+    world: str,
+    reward_weights: dict[str, float] | None = None,
 ):
     """A picklable factory of one monitored environment (for SubprocVecEnv workers)."""
 
@@ -105,7 +110,13 @@ def make_env_fn(
 
         import nao_imitation_env  # noqa: F401  (registers NaoImitation-v0)
 
-        env = gym.make("NaoImitation-v0", takes=takes or None, speed_range=speeds, world=world)
+        env = gym.make(
+            "NaoImitation-v0",
+            takes=takes or None,
+            speed_range=speeds,
+            world=world,
+            reward_weights=reward_weights,
+        )
         env.action_space.seed(seed + rank)  # reset seeds come from VecEnv.seed(seed) in SB3
         return Monitor(env, info_keywords=("take", "speed"))
 
@@ -168,7 +179,8 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     n_envs, seed = int(config["n_envs"]), int(config["seed"])
     torch.set_num_threads(1)  # the workers use the cores; torch threads would fight them
     world = config.get("world", "nominal")
-    fns = [make_env_fn(takes, speeds, rank, seed, world) for rank in range(n_envs)]
+    weights = config.get("reward_weights") or None
+    fns = [make_env_fn(takes, speeds, rank, seed, world, weights) for rank in range(n_envs)]
     env = SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
     if config.get("normalize", False):
         gamma = float(config.get(config["algo"], {}).get("gamma", 0.99))
