@@ -82,7 +82,9 @@ class ObsNormalization:
 
     @property
     def is_identity(self) -> bool:
-        return bool(np.all(self.mean == 0.0) and np.all(self.std == 1.0))
+        """Mean 0, std 1 and no clip: the observation passes unchanged."""
+        unit = np.all(self.mean == 0.0) and np.all(self.std == 1.0)
+        return bool(unit and self.clip == float("inf"))
 
     def apply(self, obs: np.ndarray) -> np.ndarray:
         """The normalised (75,) observation."""

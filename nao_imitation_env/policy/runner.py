@@ -2,9 +2,8 @@
 
 ``load_runner(path)`` reads ``policy.npz`` (or a folder holding it) with the numpy forward pass,
 or an SB3 ``model.zip`` (needs the ``train`` extra) with the observation normalisation saved
-beside it. Each tick, :meth:`ResidualRunner.step`
-turns the robot's measurements and the controller's last step into the residual CoM offset
-(2,) m, support frame, for the next step.
+beside it. Each tick, :meth:`ResidualRunner.step` turns the robot's measurements and the
+controller's last step into the residual CoM offset (2,) m, support frame, for the next step.
 """
 
 from __future__ import annotations
