@@ -219,3 +219,22 @@ def test_reward_weights_scale_their_terms():
     assert b["reward_terms"]["track"] == pytest.approx(4 * a["reward_terms"]["track"])
     assert a["reward_terms"]["action"] == pytest.approx(-0.1 * 0.5)  # w * ||(0.5, -0.5)||^2
     assert b["reward_terms"]["action"] == 0
+
+
+def test_take_weights_set_how_often_each_take_is_drawn():
+    takes = [SHORT_TAKE, ARM_TAKE]
+    only_arm = gym.make("NaoImitation-v0", takes=takes, take_weights=[0.0, 2.0])
+    drawn = {only_arm.reset(seed=s)[1]["take"] for s in range(4)}
+    assert drawn == {"left_arm_raise"}
+    # Without weights the draw is the uniform one of before (both takes within a few seeds).
+    uniform = gym.make("NaoImitation-v0", takes=takes)
+    assert {uniform.reset(seed=s)[1]["take"] for s in range(6)} == {
+        "weight_shift_left",
+        "left_arm_raise",
+    }
+    with pytest.raises(ValueError, match="expected 2 weights"):
+        gym.make("NaoImitation-v0", takes=takes, take_weights=[1.0])
+    with pytest.raises(ValueError, match="not all 0"):
+        gym.make("NaoImitation-v0", takes=takes, take_weights=[0.0, 0.0])
+    with pytest.raises(ValueError, match="not all 0"):
+        gym.make("NaoImitation-v0", takes=takes, take_weights=[1.0, float("nan")])

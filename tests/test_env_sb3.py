@@ -142,6 +142,16 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
     weighted = make()
     assert weighted.unwrapped.reward_weights == DEFAULT_REWARD_WEIGHTS | {"fall": 50.0}
     weighted.close()
+    # A config's take weights, by file stem, reach the environments in the takes' order.
+    takes = [str(SHORT_TAKE), str(PROJECT_ROOT / "mocap" / "demo" / "kick.mvnx")]
+    assert train_residual.weights_per_take(takes, {"kick": 3.0}) == [1.0, 3.0]
+    assert train_residual.weights_per_take(takes, None) is None
+    with pytest.raises(SystemExit, match="names no training take: \\['squat'\\]"):
+        train_residual.weights_per_take(takes, {"squat": 2.0})
+    make = train_residual.make_env_fn(takes, (2.0, 2.0), 0, 7, "robot", None, [0.0, 1.0])
+    kicks = make()
+    assert {kicks.reset(seed=s)[1]["take"] for s in range(3)} == {"kick"}
+    kicks.close()
     # A bad take list is one clear line and exit code 1 (the later --takes wins).
     assert train_residual.main([*argv, "--takes", str(tmp_path / "none.mvnx")]) == 1
 

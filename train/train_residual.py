@@ -101,6 +101,7 @@ def make_env_fn(
     seed: int,
     world: str,
     reward_weights: dict[str, float] | None = None,
+    take_weights: list[float] | None = None,
 ):
     """A picklable factory of one monitored environment (for SubprocVecEnv workers)."""
 
@@ -116,11 +117,26 @@ def make_env_fn(
             speed_range=speeds,
             world=world,
             reward_weights=reward_weights,
+            take_weights=take_weights,
         )
         env.action_space.seed(seed + rank)  # reset seeds come from VecEnv.seed(seed) in SB3
         return Monitor(env, info_keywords=("take", "speed"))
 
     return make
+
+
+def weights_per_take(takes: list[str] | None, by_stem: dict[str, float] | None):
+    """The environment's ``take_weights`` from the config's ``{file stem: weight}`` (takes not
+    named weigh 1); None when the config has none. A stem that names no take is an error."""
+    if not by_stem:
+        return None
+    from nao_imitation_env.envs.nao_imitation import default_takes
+
+    stems = [Path(p).stem for p in (takes or [str(p) for p in default_takes()])]
+    unknown = sorted(set(by_stem) - set(stems))
+    if unknown:
+        raise SystemExit(f"train_residual: take_weights names no training take: {unknown}")
+    return [float(by_stem.get(stem, 1.0)) for stem in stems]
 
 
 class TqdmProgress:
@@ -180,7 +196,11 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     torch.set_num_threads(1)  # the workers use the cores; torch threads would fight them
     world = config.get("world", "nominal")
     weights = config.get("reward_weights") or None
-    fns = [make_env_fn(takes, speeds, rank, seed, world, weights) for rank in range(n_envs)]
+    take_weights = weights_per_take(takes, config.get("take_weights"))
+    fns = [
+        make_env_fn(takes, speeds, rank, seed, world, weights, take_weights)
+        for rank in range(n_envs)
+    ]
     env = SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
     if config.get("normalize", False):
         gamma = float(config.get(config["algo"], {}).get("gamma", 0.99))

@@ -9,10 +9,11 @@ falling. One environment step is one control tick (``dt`` = 20 ms at 50 Hz; phys
 finer step inside it).
 
 ## Episodes
-``reset(seed=..., options=...)`` draws, from the environment's generator, a take uniformly
-from ``takes`` (default: the bundled synthetic takes in ``mocap/demo`` plus the ``*.mvnx`` in
-``NAO_IMITATION_TAKES`` when set), a speed uniformly from ``speed_range`` (default 1.0 to 2.0,
-within 0.5 to 3) and the simulator's seed (start offsets, pushes, sensor noise).
+``reset(seed=..., options=...)`` draws, from the environment's generator, a take from
+``takes`` (default: the bundled synthetic takes in ``mocap/demo`` plus the ``*.mvnx`` in
+``NAO_IMITATION_TAKES`` when set), uniformly or in proportion to ``take_weights``, a speed
+uniformly from ``speed_range`` (default 1.0 to 2.0, within 0.5 to 3) and the simulator's seed
+(start offsets, pushes, sensor noise).
 ``options={"take": path, "speed": s}`` fixes the take or the speed (the other draws are made
 all the same, so they do not shift); ``options={"settle_s": s}`` sets the settle time of this
 episode. The robot holds ``stand`` for ``stand_s`` (0.5 s), then engages on the take's first
@@ -107,7 +108,8 @@ floor friction, IMU and FSR errors, backlash, pushes), drawn from the episode's 
 
 ## Arguments
 ``gymnasium.make("NaoImitation-v0", takes=None, speed_range=(1.0, 2.0), episode_config=None,
-reward_weights=None, render_mode=None, world=None)``, see :class:`NaoImitationEnv`.
+reward_weights=None, render_mode=None, world=None, take_weights=None)``, see
+:class:`NaoImitationEnv`.
 
 ## Version history
 - v0: first version.
@@ -164,6 +166,18 @@ def default_takes() -> list[Path]:
     return takes
 
 
+def _take_probabilities(weights: Sequence[float] | None, n_takes: int) -> np.ndarray | None:
+    """(n_takes,) draw probabilities from ``take_weights`` (None: uniform draws)."""
+    if weights is None:
+        return None
+    w = np.asarray(weights, dtype=float)
+    if w.shape != (n_takes,):
+        raise ValueError(f"take_weights: expected {n_takes} weights (one per take), got {w.shape}")
+    if not (np.all(np.isfinite(w)) and np.all(w >= 0.0) and w.sum() > 0.0):
+        raise ValueError(f"take_weights must be finite, >= 0 and not all 0: {w.tolist()}")
+    return w / w.sum()
+
+
 class NaoImitationEnv(gym.Env):
     """See the module docstring for observation, action, reward, termination and options.
 
@@ -174,6 +188,9 @@ class NaoImitationEnv(gym.Env):
         reward_weights: overrides of DEFAULT_REWARD_WEIGHTS.
         render_mode: None or ``"rgb_array"``.
         world: ``"nominal"`` or ``"robot"``; None keeps ``episode_config``'s (nominal by default).
+        take_weights: one weight >= 0 per take of ``takes`` (after folders are expanded), not
+            all 0: a take is drawn with probability ``w_i / sum(w)``. None draws uniformly
+            (and the same episodes as before the option existed).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
@@ -186,6 +203,7 @@ class NaoImitationEnv(gym.Env):
         reward_weights: dict[str, float] | None = None,
         render_mode: str | None = None,
         world: str | None = None,
+        take_weights: Sequence[float] | None = None,
     ) -> None:
         lo, hi = (float(v) for v in speed_range)
         if not (MIN_SPEED <= lo <= hi <= MAX_SPEED):
@@ -195,6 +213,7 @@ class NaoImitationEnv(gym.Env):
         self.takes = resolve_takes(takes) if takes is not None else default_takes()
         if not self.takes:
             raise ValueError("no takes: bundled takes missing and none given")
+        self.take_probabilities = _take_probabilities(take_weights, len(self.takes))
         self.speed_range = (lo, hi)
         self.episode_config = episode_config or EpisodeConfig()
         if world is not None:
@@ -237,7 +256,10 @@ class NaoImitationEnv(gym.Env):
         options = options or {}
         rng = self.np_random
         # Draw all three numbers every time so a fixed take or speed leaves the others unchanged.
-        take_index = int(rng.integers(len(self.takes)))
+        if self.take_probabilities is None:
+            take_index = int(rng.integers(len(self.takes)))
+        else:
+            take_index = int(rng.choice(len(self.takes), p=self.take_probabilities))
         speed = float(rng.uniform(*self.speed_range))
         self._sim_seed = int(rng.integers(2**31 - 1))
         path = self.takes[take_index]
