@@ -152,6 +152,16 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
     kicks = make()
     assert {kicks.reset(seed=s)[1]["take"] for s in range(3)} == {"kick"}
     kicks.close()
+    # A run can start from a constant residual: the fresh policy's mean action is the config's
+    # action_bias_init for any observation; anything but 2 values in [-1, 1] is refused.
+    small = gym.make("NaoImitation-v0", takes=[SHORT_TAKE])
+    fresh = PPO("MlpPolicy", small, n_steps=64, batch_size=32, seed=0, device="cpu")
+    train_residual.start_from_action(fresh, [-1.0, 0.25])
+    np.testing.assert_allclose(
+        fresh.predict(obs, deterministic=True)[0], [[-1.0, 0.25]] * 20, atol=0.02
+    )
+    with pytest.raises(SystemExit, match="not 2 values in \\[-1, 1\\]"):
+        train_residual.start_from_action(fresh, [-2.0, 0.0])
     # A bad take list is one clear line and exit code 1 (the later --takes wins).
     assert train_residual.main([*argv, "--takes", str(tmp_path / "none.mvnx")]) == 1
 

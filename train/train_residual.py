@@ -180,6 +180,23 @@ def build_model(config: dict[str, Any], env, tb_dir: Path):
     )
 
 
+def start_from_action(model, action: list[float]) -> None:
+    """Set a fresh PPO policy's output bias so that its mean action is ``action`` (2,) at the
+    start: the last layer is initialised near zero, so the mean is then ``action`` for every
+    observation. Training starts from that constant residual (a prior, for example a lean that
+    is known to keep soft robots up) instead of from the analytic controller."""
+    import torch
+
+    if type(model).__name__ != "PPO":
+        raise SystemExit("train_residual: action_bias_init is for PPO (a Gaussian mean) only")
+    bias = torch.as_tensor(action, dtype=torch.float32)
+    net = model.policy.action_net
+    if bias.shape != net.bias.shape or not bool(torch.all(bias.abs() <= 1.0)):
+        raise SystemExit(f"train_residual: action_bias_init {action} is not 2 values in [-1, 1]")
+    with torch.no_grad():
+        net.bias.copy_(bias)
+
+
 def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     """Train per ``config``; returns the path of the final ``model.zip``."""
     import stable_baselines3 as sb3
@@ -207,6 +224,8 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
         env = VecNormalize(env, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=gamma)
     out.mkdir(parents=True, exist_ok=True)
     model = build_model(config, env, out / "tb")
+    if config.get("action_bias_init") is not None:
+        start_from_action(model, config["action_bias_init"])
     every = max(1, int(config["checkpoint_every"]) // n_envs)
     callbacks = [CheckpointCallback(every, str(out / "checkpoints"), name_prefix=config["name"])]
     if progress:
