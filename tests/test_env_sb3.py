@@ -118,9 +118,13 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
     assert record["takes"] == ["weight_shift_left"] and record["speeds"] == [2.0, 2.5]
     assert record["seed"] == 7 and record["n_envs"] == 2 and record["num_timesteps"] == 256
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
-        "tiny_128_steps.zip",
-        "tiny_256_steps.zip",
+        "tiny_128_steps",
+        "tiny_256_steps",
     ]
+    for folder in (out / "checkpoints").iterdir():
+        assert {"model.zip", "obs_normalization.npz", "policy.npz", "policy.json"} <= {
+            p.name for p in folder.iterdir()
+        }
     assert any((out / "tb").rglob("events.out.tfevents.*"))
     assert type(load_sb3(out / "model.zip")).__name__ == "PPO"
     card = json.loads((out / "policy.json").read_text())
@@ -137,6 +141,15 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
         expected = model.predict(norm.apply(o), deterministic=True)[0]
         np.testing.assert_allclose(mlp.action(o), expected, atol=1e-5)
         np.testing.assert_allclose(sb3(o), expected, atol=1e-5)
+    # A checkpoint runs like the final policy: its zip with the normalisation saved beside it
+    # and its policy.npz act alike (SB3 checkpoints during the rollout, before its update).
+    first = out / "checkpoints" / "tiny_128_steps"
+    first_mlp = MlpPolicy.load(first / "policy.npz")
+    first_sb3 = load_runner(first / "model.zip", 0.02)
+    assert not np.array_equal(first_mlp.obs_mean, mlp.obs_mean)  # its own statistics
+    for o in obs[:5]:
+        np.testing.assert_allclose(first_sb3.act(o), first_mlp.action(o), atol=1e-5)
+    assert json.loads((first / "policy.json").read_text())["num_timesteps"] == 128
     # A config's reward weights reach the environments.
     make = train_residual.make_env_fn([str(SHORT_TAKE)], (2.0, 2.0), 0, 7, "robot", {"fall": 50.0})
     weighted = make()

@@ -10,7 +10,8 @@ Defaults come from ``train/configs/residual_ppo.json`` (``--config`` another fil
 override them. Writes, under ``--out`` (default ``runs/<name>``):
 
 - ``model.zip``: the final policy (loadable by ``nao-imitate evaluate --policy``);
-- ``checkpoints/<name>_<steps>_steps.zip`` every ``checkpoint_every`` steps;
+- ``checkpoints/<name>_<steps>_steps/`` every ``checkpoint_every`` steps: a policy folder as
+  below (``model.zip``, its normalisation, ``policy.npz``), for ``evaluate --policy``;
 - ``tb/``: TensorBoard logs (``tensorboard --logdir runs``);
 - ``policy.npz`` + ``policy.json``: the same policy for the numpy forward pass (no torch);
 - ``training.json``: what the model card needs: algorithm, hyperparameters, takes (file stems),
@@ -21,6 +22,11 @@ With ``"normalize": true`` (the config's default) the environments run behind SB
 observation part is saved as ``obs_normalization.npz`` beside ``model.zip`` and goes into
 ``policy.npz``. Without it the CoM and CoP entries (cm, in m) reach the network a hundred
 times smaller than the joint velocities.
+
+Config keys besides the flags' and the algorithm's hyperparameters: ``reward_weights``
+(the environment's, by term), ``take_weights`` (``{file stem: weight}``, the others weigh 1: how
+often each training take is drawn) and ``action_bias_init`` (PPO: the fresh policy's mean
+action, so training starts from that constant residual instead of from zero).
 
 Environments run in ``SubprocVecEnv`` worker processes when there is more than one (default:
 one per core), else in-process. Everything is seeded from ``--seed`` (environment draws and
@@ -139,6 +145,51 @@ def weights_per_take(takes: list[str] | None, by_stem: dict[str, float] | None):
     return [float(by_stem.get(stem, 1.0)) for stem in stems]
 
 
+#: training.json keys that go into each exported policy.json.
+CARD_KEYS = ("algo", "env_id", "world", "takes", "speeds", "seed", "num_timesteps", "normalize")
+
+
+def save_policy_folder(model, folder: Path, card: dict[str, Any]) -> Path:
+    """Write a policy folder: ``model.zip``, ``obs_normalization.npz`` (when the environments
+    are normalised) and the numpy ``policy.npz`` + ``policy.json``; returns the zip's path.
+    Each file runs with ``--policy`` on its own, the zip with the normalisation beside it."""
+    from nao_imitation_env.policy.export import export_sb3
+    from nao_imitation_env.policy.normalization import ObsNormalization
+
+    folder.mkdir(parents=True, exist_ok=True)
+    model_path = folder / "model.zip"
+    tb_dir, model.tensorboard_log = model.tensorboard_log, None  # no machine paths in the file
+    try:
+        model.save(str(model_path))
+    finally:
+        model.tensorboard_log = tb_dir
+    normalization = ObsNormalization.of_vec_normalize(model.get_env())
+    if not normalization.is_identity:
+        normalization.save(folder)  # for model.zip; policy.npz carries it itself
+    card = card | {"num_timesteps": int(model.num_timesteps)}
+    export_sb3(model, folder, card=card, normalization=normalization)
+    return model_path
+
+
+class PolicyCheckpoints:
+    """SB3 callback factory: every ``every`` calls (``every * n_envs`` steps) a policy folder
+    ``<folder>/<name>_<steps>_steps/`` (:func:`save_policy_folder`), so a checkpoint of a
+    normalised run carries its normalisation and can be evaluated like the final policy."""
+
+    @staticmethod
+    def create(every: int, folder: Path, name: str, card: dict[str, Any]):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class _Save(BaseCallback):
+            def _on_step(self) -> bool:
+                if self.n_calls % every == 0:
+                    steps = self.num_timesteps
+                    save_policy_folder(self.model, folder / f"{name}_{steps}_steps", card)
+                return True
+
+        return _Save()
+
+
 class TqdmProgress:
     """SB3 callback factory: a tqdm bar over the environment steps (tqdm is a core dependency;
     SB3's own bar needs ``rich``)."""
@@ -201,7 +252,7 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     """Train per ``config``; returns the path of the final ``model.zip``."""
     import stable_baselines3 as sb3
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     from nao_imitation_env.envs.nao_imitation import default_takes
@@ -226,8 +277,11 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     model = build_model(config, env, out / "tb")
     if config.get("action_bias_init") is not None:
         start_from_action(model, config["action_bias_init"])
+    take_stems = [Path(p).stem for p in (takes or [str(p) for p in default_takes()])]
+    card = {"env_id": "NaoImitation-v0", **config, "takes": take_stems}
+    card = {k: card[k] for k in CARD_KEYS if k in card}
     every = max(1, int(config["checkpoint_every"]) // n_envs)
-    callbacks = [CheckpointCallback(every, str(out / "checkpoints"), name_prefix=config["name"])]
+    callbacks = [PolicyCheckpoints.create(every, out / "checkpoints", config["name"], card)]
     if progress:
         callbacks.append(TqdmProgress.create(int(config["timesteps"])))
     t0 = time.perf_counter()
@@ -238,10 +292,6 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     finally:
         env.close()
     wall_s = time.perf_counter() - t0
-    model_path = out / "model.zip"
-    model.tensorboard_log = None  # keep this machine's paths out of the file that is shipped
-    model.save(str(model_path))
-    take_stems = [Path(p).stem for p in (takes or [str(p) for p in default_takes()])]
     record = {
         **config,
         "env_id": "NaoImitation-v0",
@@ -256,16 +306,7 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
         },
     }
     (out / "training.json").write_text(json.dumps(record, indent=2) + "\n")
-    from nao_imitation_env.policy.export import export_sb3
-    from nao_imitation_env.policy.normalization import ObsNormalization
-
-    normalization = ObsNormalization.of_vec_normalize(env)
-    if not normalization.is_identity:
-        normalization.save(out)  # for model.zip; policy.npz carries it itself
-    keys = ("algo", "env_id", "world", "takes", "speeds", "seed", "num_timesteps", "normalize")
-    card = {k: record[k] for k in keys if k in record}
-    # policy.npz + policy.json: the numpy forward pass
-    export_sb3(model, out, card=card, normalization=normalization)
+    model_path = save_policy_folder(model, out, card)
     return model_path
 
 
