@@ -16,7 +16,6 @@ import pytest
 from test_deploy import Command
 
 from nao_imitation_env.policy.mlp import MlpPolicy
-from nao_imitation_env.policy.observation import OBS_SIZE, OBSERVATION_LAYOUT
 from nao_imitation_env.realtime.recording import read_robot_log
 from nao_imitation_env.robot import constants as nao
 from nao_imitation_env.robot.model import NaoModel
@@ -34,22 +33,8 @@ NO_TORCH = (
 
 @pytest.fixture(scope="module")
 def policy_npz(tmp_path_factory):
-    """A policy.npz whose network (one hidden layer) outputs ACTION whatever it observes."""
-    rng = np.random.default_rng(0)
-    arrays = {
-        "layout": np.array(OBSERVATION_LAYOUT),
-        "activation": np.array("tanh"),
-        "squash": np.array("clip"),
-        "obs_mean": np.zeros(OBS_SIZE),
-        "obs_std": np.ones(OBS_SIZE),
-        "obs_clip": np.array(10.0),
-        "action_scale": np.full(2, BOUND_M),
-        "w0": rng.normal(0.0, 0.1, (16, OBS_SIZE)),
-        "b0": np.zeros(16),
-        "w1": np.zeros((2, 16)),
-        "b1": 3.0 * ACTION,  # clipped to ACTION
-    }
-    return MlpPolicy(arrays, "constant").save(tmp_path_factory.mktemp("policy"))
+    """A policy.npz that outputs ACTION whatever it observes."""
+    return MlpPolicy.constant(ACTION, BOUND_M).save(tmp_path_factory.mktemp("policy"))
 
 
 def run_listen(take_path, record, *extra: str) -> tuple[dict, Command]:

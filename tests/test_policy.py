@@ -173,3 +173,25 @@ def test_observer_works_from_controller_and_robot_state_alone():
     live = Observer(sim.control_period_s)
     live_obs = live.observe(state, controller.last, 1.0)
     assert np.all(live_obs[68:74] == 0.0)
+
+
+def test_a_constant_policy_acts_the_same_whatever_it_observes(tmp_path):
+    import importlib.util
+
+    from conftest import PROJECT_ROOT
+
+    spec = importlib.util.spec_from_file_location(
+        "constant_policy", PROJECT_ROOT / "train" / "constant_policy.py"
+    )
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.main(["-1", "0.5", "--out", str(tmp_path / "lean")]) == 0
+    policy = MlpPolicy.load(tmp_path / "lean" / "policy.npz")
+    for obs in random_obs(20):
+        np.testing.assert_array_equal(policy.action(obs), [-1.0, 0.5])
+    runner = load_runner(tmp_path / "lean" / "policy.npz", 0.02)
+    np.testing.assert_allclose(runner.act(random_obs(1)[0]), [-1.0, 0.5])
+    assert script.main(["-1.5", "0", "--out", str(tmp_path / "bad")]) == 1
+    assert not (tmp_path / "bad").exists()
+    with pytest.raises(PolicyError, match="2 values in \\[-1, 1\\]"):
+        MlpPolicy.constant([0.0, 0.0, 0.0])

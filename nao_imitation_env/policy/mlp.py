@@ -27,6 +27,7 @@ import io
 import json
 import os
 import zipfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -70,19 +71,27 @@ class MlpPolicy:
         valid file for tests of the loading and running paths."""
         rng = np.random.default_rng(seed)
         sizes = (OBS_SIZE, *hidden, ACTION_SIZE)
-        arrays = {
-            "layout": np.array(OBSERVATION_LAYOUT),
-            "activation": np.array("tanh"),
-            "squash": np.array("clip"),
-            "obs_mean": np.zeros(OBS_SIZE),
-            "obs_std": np.ones(OBS_SIZE),
-            "obs_clip": np.array(np.inf),
-            "action_scale": np.full(ACTION_SIZE, action_scale_m),
-        }
+        arrays = _plain_arrays(action_scale_m)
         for k, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
             arrays[f"w{k}"] = rng.normal(0.0, 1.0 / np.sqrt(n_in), (n_out, n_in))
             arrays[f"b{k}"] = np.zeros(n_out)
         return cls(arrays, "random " + "-".join(str(h) for h in hidden))
+
+    @classmethod
+    def constant(cls, action: Sequence[float], action_scale_m: float = 0.02) -> MlpPolicy:
+        """A policy whose action is ``action`` (2,) in [-1, 1] whatever it observes (zero
+        weights, the output bias ``action``): a fixed residual, such as a constant lean,
+        evaluated and deployed through the same path as a trained policy, as its baseline."""
+        a = np.asarray(action, dtype=float)
+        if a.shape != (ACTION_SIZE,) or not np.all(np.abs(a) <= 1.0):
+            raise PolicyError(f"a constant policy's action must be {ACTION_SIZE} values in [-1, 1]")
+        arrays = _plain_arrays(action_scale_m) | {
+            "w0": np.zeros((1, OBS_SIZE)),
+            "b0": np.zeros(1),
+            "w1": np.zeros((ACTION_SIZE, 1)),
+            "b1": a,
+        }
+        return cls(arrays, "constant " + ",".join(f"{v:g}" for v in a))
 
     @classmethod
     def load(cls, path: str | os.PathLike, data: bytes | None = None) -> MlpPolicy:
@@ -153,6 +162,20 @@ class MlpPolicy:
         card = self.card() | (extra_card or {})
         (folder / POLICY_JSON).write_text(json.dumps(card, indent=2) + "\n")
         return npz
+
+
+def _plain_arrays(action_scale_m: float) -> dict[str, np.ndarray]:
+    """The non-weight arrays of a policy of this layout: tanh layers, clipped output, no
+    observation normalisation."""
+    return {
+        "layout": np.array(OBSERVATION_LAYOUT),
+        "activation": np.array("tanh"),
+        "squash": np.array("clip"),
+        "obs_mean": np.zeros(OBS_SIZE),
+        "obs_std": np.ones(OBS_SIZE),
+        "obs_clip": np.array(np.inf),
+        "action_scale": np.full(ACTION_SIZE, action_scale_m),
+    }
 
 
 def _n_layers(arrays: dict[str, np.ndarray]) -> int:
