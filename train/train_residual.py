@@ -131,14 +131,13 @@ def make_env_fn(
     return make
 
 
-def weights_per_take(takes: list[str] | None, by_stem: dict[str, float] | None):
-    """The environment's ``take_weights`` from the config's ``{file stem: weight}`` (takes not
-    named weigh 1); None when the config has none. A stem that names no take is an error."""
+def weights_per_take(takes: list[str], by_stem: dict[str, float] | None):
+    """The environment's ``take_weights`` for ``takes`` (files or their stems, in the
+    environment's order) from the config's ``{file stem: weight}`` (takes not named weigh 1);
+    None when the config has none. A stem that names no take is an error."""
     if not by_stem:
         return None
-    from nao_imitation_env.envs.nao_imitation import default_takes
-
-    stems = [Path(p).stem for p in (takes or [str(p) for p in default_takes()])]
+    stems = [Path(p).stem for p in takes]
     unknown = sorted(set(by_stem) - set(stems))
     if unknown:
         raise SystemExit(f"train_residual: take_weights names no training take: {unknown}")
@@ -264,7 +263,8 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     torch.set_num_threads(1)  # the workers use the cores; torch threads would fight them
     world = config.get("world", "nominal")
     weights = config.get("reward_weights") or None
-    take_weights = weights_per_take(takes, config.get("take_weights"))
+    take_stems = [Path(p).stem for p in (takes or [str(p) for p in default_takes()])]
+    take_weights = weights_per_take(take_stems, config.get("take_weights"))
     fns = [
         make_env_fn(takes, speeds, rank, seed, world, weights, take_weights)
         for rank in range(n_envs)
@@ -277,7 +277,6 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     model = build_model(config, env, out / "tb")
     if config.get("action_bias_init") is not None:
         start_from_action(model, config["action_bias_init"])
-    take_stems = [Path(p).stem for p in (takes or [str(p) for p in default_takes()])]
     card = {"env_id": "NaoImitation-v0", **config, "takes": take_stems}
     card = {k: card[k] for k in CARD_KEYS if k in card}
     every = max(1, int(config["checkpoint_every"]) // n_envs)
