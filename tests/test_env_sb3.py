@@ -175,6 +175,16 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
     )
     with pytest.raises(SystemExit, match="not 2 values in \\[-1, 1\\]"):
         train_residual.start_from_action(fresh, [-2.0, 0.0])
+    # learn_action_dims [0]: PPO learns x; y stays at its starting value through the updates.
+    train_residual.hold_action_dims(fresh, [0])
+    before = fresh.predict(obs, deterministic=True)[0]
+    fresh.learn(128)
+    after = fresh.predict(obs, deterministic=True)[0]
+    assert np.all(after[:, 1] == np.float32(0.25))
+    assert not np.allclose(after[:, 0], before[:, 0], atol=1e-6)
+    for bad in ([], [2], [0.5]):
+        with pytest.raises(SystemExit, match="must be indices of the 2 actions"):
+            train_residual.hold_action_dims(fresh, bad)
     # A bad take list is one clear line and exit code 1 (the later --takes wins).
     assert train_residual.main([*argv, "--takes", str(tmp_path / "none.mvnx")]) == 1
 

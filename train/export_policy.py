@@ -16,8 +16,6 @@ import json
 import sys
 from pathlib import Path
 
-CARD_KEYS = ("algo", "env_id", "takes", "speeds", "seed", "num_timesteps", "world")
-
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -26,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--residual-bound-m", type=float, default=0.02, help="m per unit action")
     args = parser.parse_args(argv)
     from nao_imitation_env.errors import NaoImitationError
-    from nao_imitation_env.policy.export import export_sb3
+    from nao_imitation_env.policy.export import CARD_KEYS, export_sb3
 
     out = args.out or args.model.parent
     card = {"exported_from": args.model.name}

@@ -26,7 +26,9 @@ times smaller than the joint velocities.
 Config keys besides the flags' and the algorithm's hyperparameters: ``reward_weights``
 (the environment's, by term), ``take_weights`` (``{file stem: weight}``, the others weigh 1: how
 often each training take is drawn) and ``action_bias_init`` (PPO: the fresh policy's mean
-action, so training starts from that constant residual instead of from zero).
+action, so training starts from that constant residual instead of from zero) and
+``learn_action_dims`` (PPO: the action indices it learns, for example ``[0]`` for x only;
+the others stay at their starting value).
 
 Environments run in ``SubprocVecEnv`` worker processes when there is more than one (default:
 one per core), else in-process. Everything is seeded from ``--seed`` (environment draws and
@@ -144,10 +146,6 @@ def weights_per_take(takes: list[str], by_stem: dict[str, float] | None):
     return [float(by_stem.get(stem, 1.0)) for stem in stems]
 
 
-#: training.json keys that go into each exported policy.json.
-CARD_KEYS = ("algo", "env_id", "world", "takes", "speeds", "seed", "num_timesteps", "normalize")
-
-
 def save_policy_folder(model, folder: Path, card: dict[str, Any]) -> Path:
     """Write a policy folder: ``model.zip``, ``obs_normalization.npz`` (when the environments
     are normalised) and the numpy ``policy.npz`` + ``policy.json``; returns the zip's path.
@@ -247,6 +245,38 @@ def start_from_action(model, action: list[float]) -> None:
         net.bias.copy_(bias)
 
 
+#: log std of an action dimension that is held: 0.0025 of the bound, 0.05 mm at 20 mm.
+HELD_LOG_STD = -6.0
+
+
+def hold_action_dims(model, learned: list[int]) -> None:
+    """Let PPO learn only the action dimensions in ``learned``; hold the others at the output
+    bias they start with (0, or ``action_bias_init``'s value) for every observation.
+
+    A held dimension's row of the last layer is zeroed and its exploration std set to
+    ``exp(HELD_LOG_STD)``; gradient hooks zero their gradients, so Adam never moves them (its
+    step is ``m / (sqrt(v) + eps)`` with ``m = v = 0``). The policy keeps the v0 layout: the
+    exported ``policy.npz`` outputs the held value exactly."""
+    import torch
+
+    if type(model).__name__ != "PPO":
+        raise SystemExit("train_residual: learn_action_dims is for PPO (a Gaussian mean) only")
+    net, log_std = model.policy.action_net, model.policy.log_std
+    n = net.bias.shape[0]
+    if not learned or any(not isinstance(i, int) or not 0 <= i < n for i in learned):
+        raise SystemExit(
+            f"train_residual: learn_action_dims {learned} must be indices of the {n} actions"
+        )
+    keep = torch.zeros(n)
+    keep[list(learned)] = 1.0
+    with torch.no_grad():
+        net.weight.mul_(keep[:, None])
+        log_std.copy_(torch.where(keep > 0, log_std, torch.full_like(log_std, HELD_LOG_STD)))
+    net.weight.register_hook(lambda g: g * keep[:, None])
+    net.bias.register_hook(lambda g: g * keep)
+    log_std.register_hook(lambda g: g * keep)
+
+
 def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     """Train per ``config``; returns the path of the final ``model.zip``."""
     import stable_baselines3 as sb3
@@ -256,6 +286,7 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
 
     from nao_imitation_env.envs.nao_imitation import default_takes
     from nao_imitation_env.evaluation.takes import resolve_takes
+    from nao_imitation_env.policy.export import CARD_KEYS
 
     takes = [str(p) for p in resolve_takes(config["takes"])] if config["takes"] else None
     speeds = tuple(float(v) for v in config["speeds"])
@@ -277,6 +308,8 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     model = build_model(config, env, out / "tb")
     if config.get("action_bias_init") is not None:
         start_from_action(model, config["action_bias_init"])
+    if config.get("learn_action_dims") is not None:
+        hold_action_dims(model, config["learn_action_dims"])
     card = {"env_id": "NaoImitation-v0", **config, "takes": take_stems}
     card = {k: card[k] for k in CARD_KEYS if k in card}
     every = max(1, int(config["checkpoint_every"]) // n_envs)

@@ -83,6 +83,21 @@ def sb3_to_arrays(
     return arrays
 
 
+#: The training record's keys that a policy's ``policy.json`` summary repeats (when known).
+CARD_KEYS = (
+    "algo",
+    "env_id",
+    "world",
+    "takes",
+    "speeds",
+    "seed",
+    "num_timesteps",
+    "normalize",
+    "action_bias_init",
+    "learn_action_dims",
+)
+
+
 def export_sb3(
     model_or_path: Any,
     folder: str | os.PathLike,
