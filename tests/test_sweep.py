@@ -129,12 +129,22 @@ def test_every_episode_is_journalled_and_resume_runs_none_again(meri, tmp_path):
     assert wider.returncode == 0, wider.stderr
     assert journal_lines(out)[:4] == lines and len(journal_lines(out)) == 8
     assert len(load_report(out / "report.json")["episodes"]) == 8
+    # Robots no sweep drew yet: seeds A..B-1.
+    fresh = evaluate(
+        *takes, "--speeds", "2,3", "--seeds", "2:3", "--jobs", "1", "--out", out, "--resume"
+    )
+    assert fresh.returncode == 0, fresh.stderr
+    assert [json.loads(line)["seed"] for line in journal_lines(out)[8:]] == [2] * 4
+    assert {e["seed"] for e in load_report(out / "report.json")["episodes"]} == {2}
+    for bad, says in (("0", "must be at least 1"), ("3:3", "0 <= A < B"), ("a:b", "N or A:B")):
+        refused = evaluate(meri, "--seeds", bad, "--out", tmp_path / "bad")
+        assert refused.returncode == 1 and says in refused.stderr, refused.stderr
 
     # Without --resume an earlier sweep's journal is never overwritten.
     refused = evaluate(meri, "--out", out)
     assert refused.returncode == 1
     assert "--resume" in refused.stderr and len(refused.stderr.strip().splitlines()) == 1
-    assert len(journal_lines(out)) == 8
+    assert len(journal_lines(out)) == 12
 
 
 def test_a_torn_last_line_is_dropped_on_resume(meri, tmp_path):

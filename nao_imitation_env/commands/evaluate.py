@@ -24,7 +24,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--speeds", default="1.0,1.5,2.0", help="comma-separated playback speeds (0.5 to 3)"
     )
-    parser.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per take and speed")
+    parser.add_argument(
+        "--seeds", default="1", metavar="N|A:B",
+        help="seeds 0..N-1 per take and speed, or A..B-1 (robots other sweeps did not draw)",
+    )  # fmt: skip
     add_episode_options(parser)
     parser.add_argument("--out", required=True, metavar="DIR", help="folder for the report")
     parser.add_argument(
@@ -61,6 +64,22 @@ def parse_speeds(text: str) -> list[float]:
     return sorted(set(speeds))
 
 
+def parse_seeds(text: str) -> range:
+    """``N`` -> seeds 0..N-1; ``A:B`` -> seeds A..B-1 (0 <= A < B)."""
+    from nao_imitation_env.errors import NaoImitationError
+
+    first, sep, stop = text.partition(":")
+    try:
+        start, end = (int(first), int(stop)) if sep else (0, int(first))
+    except ValueError:
+        raise NaoImitationError(f"--seeds {text!r}: expected N or A:B, whole numbers") from None
+    if not sep and end < 1:
+        raise NaoImitationError(f"--seeds {text}: must be at least 1")
+    if not 0 <= start < end:
+        raise NaoImitationError(f"--seeds {text}: A:B needs 0 <= A < B")
+    return range(start, end)
+
+
 def make_backend(args: argparse.Namespace, episodes: int):
     from nao_imitation_env.errors import NaoImitationError
 
@@ -90,9 +109,8 @@ def main(args: argparse.Namespace) -> int:
     from nao_imitation_env.evaluation.takes import resolve_takes
 
     speeds = parse_speeds(args.speeds)
+    seeds = parse_seeds(args.seeds)
     check_settle(args.settle)
-    if args.seeds < 1:
-        raise NaoImitationError(f"--seeds {args.seeds}: must be at least 1")
     if args.jobs < 0:
         raise NaoImitationError(f"--jobs {args.jobs}: must be >= 0 (0: one per core)")
     takes = resolve_takes(args.takes)
@@ -106,7 +124,7 @@ def main(args: argparse.Namespace) -> int:
         EpisodeJob(str(take), speed, seed, args.policy, config, plot=not args.no_plots)
         for take in takes
         for speed in speeds
-        for seed in range(args.seeds)
+        for seed in seeds
     ]
     backend = make_backend(args, len(jobs))
     with (
