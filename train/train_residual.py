@@ -25,7 +25,7 @@ times smaller than the joint velocities.
 
 Config keys besides the flags' and the algorithm's hyperparameters: ``reward_weights``
 (the environment's, by term), ``take_weights`` (``{file stem: weight}``, the others weigh 1: how
-often each training take is drawn) and ``action_bias_init`` (PPO: the fresh policy's mean
+often each training take is drawn), ``action_bias_init`` (PPO: the fresh policy's mean
 action, so training starts from that constant residual instead of from zero) and
 ``learn_action_dims`` (PPO: the action indices it learns, for example ``[0]`` for x only;
 the others stay at their starting value).
@@ -117,10 +117,10 @@ def make_env_fn(
         import gymnasium as gym
         from stable_baselines3.common.monitor import Monitor
 
-        import nao_imitation_env  # noqa: F401  (registers NaoImitation-v0)
+        from nao_imitation_env.envs import ENV_ID  # importing it registers the environment
 
         env = gym.make(
-            "NaoImitation-v0",
+            ENV_ID,
             takes=takes or None,
             speed_range=speeds,
             world=world,
@@ -284,6 +284,7 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
+    from nao_imitation_env.envs import ENV_ID
     from nao_imitation_env.envs.nao_imitation import default_takes
     from nao_imitation_env.evaluation.takes import resolve_takes
     from nao_imitation_env.policy.export import CARD_KEYS
@@ -310,8 +311,8 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
         start_from_action(model, config["action_bias_init"])
     if config.get("learn_action_dims") is not None:
         hold_action_dims(model, config["learn_action_dims"])
-    card = {"env_id": "NaoImitation-v0", **config, "takes": take_stems}
-    card = {k: card[k] for k in CARD_KEYS if k in card}
+    run = {**config, "env_id": ENV_ID, "takes": take_stems}
+    card = {k: run[k] for k in CARD_KEYS if k in run}
     every = max(1, int(config["checkpoint_every"]) // n_envs)
     callbacks = [PolicyCheckpoints.create(every, out / "checkpoints", config["name"], card)]
     if progress:
@@ -325,9 +326,7 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
         env.close()
     wall_s = time.perf_counter() - t0
     record = {
-        **config,
-        "env_id": "NaoImitation-v0",
-        "takes": take_stems,
+        **run,
         "num_timesteps": int(model.num_timesteps),
         "wall_time_s": round(wall_s, 1),
         "steps_per_s": round(model.num_timesteps / wall_s, 1),
