@@ -73,6 +73,7 @@ from nao_imitation_env.control.reanchor import ReanchorConfig, SupportAnchor
 from nao_imitation_env.control.safety import SafetyConfig, SafetyLayer
 from nao_imitation_env.control.servo import ServoFeedforward
 from nao_imitation_env.control.state import JointCommand, RobotState
+from nao_imitation_env.control.stiffness import LegStiffnessEstimate, StiffnessEstimateConfig
 from nao_imitation_env.control.weight_shift import SwingAhead, led_swing_position
 from nao_imitation_env.hqp import HierarchicalQP, SolveResult
 from nao_imitation_env.hqp.joints import one_dof_joint_names
@@ -142,6 +143,9 @@ class ControllerConfig:
             command adds the torque that holds the plan against gravity divided by it
             (:mod:`~nao_imitation_env.control.servo`). The model's values (kp 60 and 21.1).
             None: no gravity term (a kinematic robot).
+        leg_stiffness_estimate: the legs' kp is estimated on line from how far the servos give
+            way under load, starting at ``servo_stiffness_nm_per_rad``'s (:mod:`~nao_imitation_env.
+            control.stiffness`); None keeps the configured one.
         servo_lead_s: the arm and head commands lead the plan by this much of its velocity. A
             position servo trails a ramp by ``kd / kp``: 51 ms for the model's arm and head
             servos (HULKs' identified kp and damping), so on fast arm swings the hand trails
@@ -188,6 +192,9 @@ class ControllerConfig:
     swing_tilt_max_rad: float = 0.1
     servo_stiffness_nm_per_rad: tuple[float, float] | None = (60.0, 21.1)
     servo_lead_s: float = 0.05
+    leg_stiffness_estimate: StiffnessEstimateConfig | None = field(
+        default_factory=StiffnessEstimateConfig
+    )
     servo_moment_length_m: float = 0.02
     tipping_tilt_rad: float = math.radians(25.0)
     min_foot_force_n: float = 2.0
@@ -341,6 +348,14 @@ class Controller:
             self.dt_s,
             self.config.servo_moment_length_m,
         )
+        self.stiffness: LegStiffnessEstimate | None = None
+        if self.config.servo_stiffness_nm_per_rad and self.config.leg_stiffness_estimate:
+            self.stiffness = LegStiffnessEstimate(
+                LEG_JOINTS,
+                self.config.servo_stiffness_nm_per_rad[0],
+                self.dt_s,
+                self.config.leg_stiffness_estimate,
+            )
         self.balance = BalanceFilter(self.config.balance)
         self.retargeter = Retargeter(config=self.config.retarget)
         self._last: StepInfo | None = None
@@ -411,6 +426,9 @@ class Controller:
         if self.momentum_rate is not None:
             self.momentum_rate.reset()
         self.servo.reset()
+        if self.stiffness is not None:
+            self.stiffness.reset()
+            self.servo.set_leg_stiffness(self.stiffness.kp_nm_per_rad)
         self._last, self._info_args = None, None
         self._prepared = None
 
@@ -512,10 +530,17 @@ class Controller:
         else:
             stance = [self.contact.is_stance(k) for k in range(2)]
             self.solver.state.update(self._q)  # the plan's kinematics, reused by _info
+            if self.stiffness is not None:
+                self.stiffness.measured(state.q_rad)
+                self.servo.set_leg_stiffness(self.stiffness.kp_nm_per_rad)
             request_rad = self.servo.command(q_plan_rad, self.solver.state, stance)
         command = self.safety.filter(
             request_rad, state.time_s, new_reference=new_frame and not self._tipping
         )
+        if self.stiffness is not None:
+            # A held command has no planned load: those ticks count for nothing.
+            load = self.servo.torque_nm if hqp is not None else np.zeros_like(request_rad)
+            self.stiffness.sent(command.q_cmd_rad, load)
         if self.safety.overridden:
             # Held, back to stand or a rejected target: the plan follows what is commanded.
             # Otherwise it is inside the safety layer's limits already (the HQP's hard level)

@@ -80,7 +80,11 @@ class ServoFeedforward:
         self._data = model.createData()
         self._v_idx = np.asarray(pin_v_idx)
         self._soles = list(sole_frame_ids)
+        self._legs = legs
         self._inv_kp = None
+        #: (24,) the gravity torque of the last command, N m (zeros without a gravity term or
+        #: a stance sole).
+        self.torque_nm = np.zeros(len(JOINT_NAMES))
         if stiffness_nm_per_rad is not None:
             kp_legs, kp_arms = stiffness_nm_per_rad
             if not (kp_legs > 0 and kp_arms > 0):
@@ -125,6 +129,16 @@ class ServoFeedforward:
     def reset(self) -> None:
         """Forget the plan's history (the next command has no lead)."""
         self._history.clear()
+        self.torque_nm = np.zeros(len(JOINT_NAMES))
+
+    def set_leg_stiffness(self, kp_nm_per_rad: float) -> None:
+        """Use ``kp_nm_per_rad`` for the leg servos from the next command on (an estimate of
+        the robot's own, :mod:`~nao_imitation_env.control.stiffness`)."""
+        if self._inv_kp is None:
+            raise ValueError("this feedforward has no gravity term: no stiffness to set")
+        if not kp_nm_per_rad > 0:
+            raise ValueError(f"servo stiffness must be > 0, got {kp_nm_per_rad}")
+        self._inv_kp = np.where(self._legs, 1.0 / kp_nm_per_rad, self._inv_kp)
 
     def command(
         self, q_plan_rad: np.ndarray, state: KinematicState, stance: Sequence[bool]
@@ -133,7 +147,10 @@ class ServoFeedforward:
         the plan's full configuration and the stance soles (left, right)."""
         q_cmd = np.array(q_plan_rad, dtype=float)
         if self._inv_kp is not None and any(stance):
-            q_cmd += self._inv_kp * self.gravity_torque(state, stance)
+            self.torque_nm = self.gravity_torque(state, stance)
+            q_cmd += self._inv_kp * self.torque_nm
+        else:
+            self.torque_nm = np.zeros(len(JOINT_NAMES))
         if self._history:
             oldest = self._history[0]
             q_cmd += (self._lead_s / (len(self._history) * self._dt_s)) * (q_plan_rad - oldest)

@@ -3,8 +3,9 @@
 A :class:`RobotWorld` holds one draw of the deviations of a real robot from the model
 (:meth:`RobotWorld.draw` from a :class:`RobotWorldRanges` and a generator);
 :class:`~nao_imitation_env.transport.mujoco_sim.MujocoTransport` applies it to its own copy of
-the MuJoCo model and to its command and sensor paths. The controller keeps the nominal model:
-the gap between the two is what a robot is.
+the MuJoCo model and to its command and sensor paths. The controller keeps the nominal model
+(it estimates only its legs' servo gain, from its own commands and encoders): the gap between
+the two is what a robot is.
 
 Ranges and where they come from (``reference/NAO_MODEL.md`` for the published figures):
 
