@@ -9,6 +9,8 @@ its own."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -36,13 +38,17 @@ def nao() -> NaoModel:
 
 
 class Episode:
-    """One closed-loop episode of a bundled take, with what the tests look at."""
+    """One closed-loop episode of a bundled take, with what the tests look at.
+
+    The controller keeps the model's leg gain (no on-line estimate, which these episodes'
+    nominal robot does not need): each mechanism is compared with and without itself alone.
+    """
 
     def __init__(self, nao, stem, *, config=None, live=False, lead=True, speed=1.0, seed=0):
         take = read_mvnx(DEMO / f"{stem}.mvnx")
         loop = ClosedLoop(take, speed, seed, nao=nao)
-        if config is not None:
-            loop.controller = Controller(nao, config)
+        config = dataclasses.replace(config or ControllerConfig(), leg_stiffness_estimate=None)
+        loop.controller = Controller(nao, config)
         if live:  # no future: as a live stream
             loop.lifts = LiftPreview(np.zeros(1, dtype=int), loop.sim.control_period_s)
         elif not lead:  # the upcoming lifts, not the swing foot ahead
