@@ -95,13 +95,8 @@ class LegStiffnessEstimate:
             )
         if not dt_s > 0:
             raise ValueError(f"dt_s must be > 0, got {dt_s}")
-        self._joints = np.array(
-            [
-                i
-                for i, n in enumerate(JOINT_NAMES)
-                if n in leg_joints and n not in HIP_YAW_PITCH_PAIR
-            ]
-        )
+        counted = [n in leg_joints and n not in HIP_YAW_PITCH_PAIR for n in JOINT_NAMES]
+        self._joints = np.flatnonzero(counted)
         self._prior_c = 1.0 / prior_nm_per_rad
         self._alpha = min(1.0, dt_s / self.config.time_constant_s)
         self._c_bounds = (1.0 / high, 1.0 / low)
