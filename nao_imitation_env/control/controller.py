@@ -427,8 +427,7 @@ class Controller:
             self.momentum_rate.reset()
         self.servo.reset()
         if self.stiffness is not None:
-            self.stiffness.reset()
-            self.servo.set_leg_stiffness(self.stiffness.kp_nm_per_rad)
+            self.stiffness.reset()  # the feedforward takes its gain before each command
         self._last, self._info_args = None, None
         self._prepared = None
 

@@ -138,7 +138,7 @@ class ServoFeedforward:
             raise ValueError("this feedforward has no gravity term: no stiffness to set")
         if not kp_nm_per_rad > 0:
             raise ValueError(f"servo stiffness must be > 0, got {kp_nm_per_rad}")
-        self._inv_kp = np.where(self._legs, 1.0 / kp_nm_per_rad, self._inv_kp)
+        self._inv_kp[self._legs] = 1.0 / kp_nm_per_rad
 
     def command(
         self, q_plan_rad: np.ndarray, state: KinematicState, stance: Sequence[bool]
