@@ -134,7 +134,7 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
     norm = ObsNormalization.beside(out / "model.zip")
     assert not norm.is_identity and card["observation_normalised"] and record["normalize"]
     model, mlp = load_sb3(out / "model.zip"), MlpPolicy.load(out / "policy.npz")
-    np.testing.assert_array_equal(mlp.obs_mean, norm.mean)
+    np.testing.assert_array_equal(mlp.normalization.mean, norm.mean)
     obs = np.random.default_rng(0).normal(0.0, 0.05, (20, 75)).astype(np.float32)
     sb3 = load_runner(out / "model.zip", 0.02).act
     for o in obs:
@@ -146,7 +146,8 @@ def test_training_entry_point_writes_model_checkpoints_logs_and_record(tmp_path)
     first = out / "checkpoints" / "tiny_128_steps"
     first_mlp = MlpPolicy.load(first / "policy.npz")
     first_sb3 = load_runner(first / "model.zip", 0.02)
-    assert not np.array_equal(first_mlp.obs_mean, mlp.obs_mean)  # its own statistics
+    # Its own statistics.
+    assert not np.array_equal(first_mlp.normalization.mean, mlp.normalization.mean)
     for o in obs[:5]:
         np.testing.assert_allclose(first_sb3.act(o), first_mlp.action(o), atol=1e-5)
     assert json.loads((first / "policy.json").read_text())["num_timesteps"] == 128

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from nao_imitation_env.policy.errors import PolicyError
+from nao_imitation_env.policy.normalization import ObsNormalization
 from nao_imitation_env.policy.observation import OBS_SIZE, OBSERVATION_LAYOUT
 
 ACTION_SIZE = 2
@@ -53,9 +54,11 @@ class MlpPolicy:
         _check(arrays, name)
         self.activation = str(arrays["activation"])
         self.squash = str(arrays["squash"])
-        self.obs_mean = arrays["obs_mean"].astype(np.float64)
-        self.obs_std = arrays["obs_std"].astype(np.float64)
-        self.obs_clip = float(arrays["obs_clip"])
+        self.normalization = ObsNormalization(
+            arrays["obs_mean"].astype(np.float64),
+            arrays["obs_std"].astype(np.float64),
+            float(arrays["obs_clip"]),
+        )
         self.action_scale = arrays["action_scale"].astype(np.float64)
         self.layers = [
             (arrays[f"w{k}"].astype(np.float64), arrays[f"b{k}"].astype(np.float64))
@@ -114,8 +117,7 @@ class MlpPolicy:
 
     def action(self, obs: np.ndarray) -> np.ndarray:
         """(2,) action in [-1, 1] for one (75,) observation."""
-        x = np.asarray(obs, dtype=np.float64).reshape(OBS_SIZE)
-        x = np.clip((x - self.obs_mean) / self.obs_std, -self.obs_clip, self.obs_clip)
+        x = self.normalization.apply(np.asarray(obs, dtype=np.float64).reshape(OBS_SIZE))
         last = len(self.layers) - 1
         for k, (w, b) in enumerate(self.layers):
             x = w @ x + b
@@ -138,7 +140,7 @@ class MlpPolicy:
             "activation": self.activation,
             "squash": self.squash,
             "action_scale_m": [float(v) for v in self.action_scale],
-            "observation_normalised": bool(np.any(self.obs_mean != 0) or np.any(self.obs_std != 1)),
+            "observation_normalised": not self.normalization.is_identity,
         }
 
     def save(self, folder: str | os.PathLike, extra_card: dict[str, Any] | None = None) -> Path:
@@ -149,9 +151,9 @@ class MlpPolicy:
             "layout": np.array(OBSERVATION_LAYOUT),
             "activation": np.array(self.activation),
             "squash": np.array(self.squash),
-            "obs_mean": self.obs_mean,
-            "obs_std": self.obs_std,
-            "obs_clip": np.array(self.obs_clip),
+            "obs_mean": self.normalization.mean,
+            "obs_std": self.normalization.std,
+            "obs_clip": np.array(self.normalization.clip),
             "action_scale": self.action_scale,
         }
         for k, (w, b) in enumerate(self.layers):
