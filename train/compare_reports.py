@@ -6,10 +6,12 @@ Both reports come from ``nao-imitate evaluate`` on the same takes, speeds and se
     python train/compare_reports.py BASELINE/report.json POLICY/report.json \\
         [--label "real takes"] [--save-summaries policies/<name>/eval/real]
 
-Prints a Markdown table: per speed, episodes, falls and ``fall_rate`` (falls / episodes), and
-the per-speed means of ``hand_error_mm`` and ``com_error_mm`` of both, then the
-``limit_violations`` totals. ``--save-summaries PREFIX`` writes the two reports' ``summary``
-objects to ``PREFIX_baseline.json`` and ``PREFIX_policy.json`` (small, for the policy folder).
+Prints a Markdown table: per speed, episodes, falls and ``fall_rate`` (falls / episodes), the
+per-speed means of ``hand_error_mm`` and ``com_error_mm`` and the per-speed minimum of
+``zmp_margin_min_mm`` of both; then the ``limit_violations`` totals and which episodes fell
+with one and not the other (take, speed, seed). ``--save-summaries PREFIX`` writes the two
+reports' ``summary`` objects to ``PREFIX_baseline.json`` and ``PREFIX_policy.json`` (small, for
+the policy folder).
 Exits 1 if the two reports do not cover the same episodes (take, speed, seed).
 """
 
@@ -22,15 +24,26 @@ from pathlib import Path
 
 from nao_imitation_env.evaluation.report import load_report
 
-COLUMNS = ("fall_rate", "hand_error_mm", "com_error_mm")
-
 
 def episode_keys(report: dict) -> set[tuple]:
     return {(e["take"], float(e["speed"]), int(e["seed"])) for e in report["episodes"]}
 
 
+def fallen(report: dict) -> set[tuple]:
+    """(take, speed, seed) of the episodes that fell."""
+    return {(e["take"], float(e["speed"]), int(e["seed"])) for e in report["episodes"] if e["fell"]}
+
+
+def listing(episodes: set[tuple]) -> str:
+    if not episodes:
+        return "none"
+    return ", ".join(f"{take} {speed:g}x seed {seed}" for take, speed, seed in sorted(episodes))
+
+
 def fmt(value, digits: int = 1) -> str:
-    return "–" if value is None else f"{value:.{digits}f}"
+    if value is None:
+        return "–"
+    return f"{round(value, digits) + 0.0:.{digits}f}"  # + 0.0: no "-0.0"
 
 
 def table(baseline: dict, policy: dict, label: str) -> str:
@@ -40,8 +53,9 @@ def table(baseline: dict, policy: dict, label: str) -> str:
         f"{len(baseline['summary']['takes'])} takes)",
         "",
         "| speed | falls (analytic) | falls (policy) | fall rate analytic / policy "
-        "| hand mm analytic / policy | CoM mm analytic / policy |",
-        "|---:|---:|---:|---:|---:|---:|",
+        "| hand mm analytic / policy | CoM mm analytic / policy "
+        "| ZMP margin min mm analytic / policy |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for g in policy["summary"]["by_speed"]:
         b = base_by[g["speed"]]
@@ -49,13 +63,21 @@ def table(baseline: dict, policy: dict, label: str) -> str:
             f"| {g['speed']:g}x | {b['falls']}/{b['episodes']} | {g['falls']}/{g['episodes']} "
             f"| {fmt(b['fall_rate'], 2)} / {fmt(g['fall_rate'], 2)} "
             f"| {fmt(b['hand_error_mm'])} / {fmt(g['hand_error_mm'])} "
-            f"| {fmt(b['com_error_mm'])} / {fmt(g['com_error_mm'])} |"
+            f"| {fmt(b['com_error_mm'])} / {fmt(g['com_error_mm'])} "
+            f"| {fmt(b['zmp_margin_min_mm'])} / {fmt(g['zmp_margin_min_mm'])} |"
         )
+    base_falls, policy_falls = fallen(baseline), fallen(policy)
     rows += [
         "",
         f"Limit violations: analytic {baseline['summary']['limit_violations']}, "
         f"policy {policy['summary']['limit_violations']}. Falls in total: analytic "
         f"{baseline['summary']['falls']}, policy {policy['summary']['falls']}.",
+        "",
+        f"Kept up by the policy ({len(base_falls - policy_falls)}): "
+        f"{listing(base_falls - policy_falls)}.",
+        "",
+        f"New falls with the policy ({len(policy_falls - base_falls)}): "
+        f"{listing(policy_falls - base_falls)}.",
     ]
     return "\n".join(rows)
 
