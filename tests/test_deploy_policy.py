@@ -1,5 +1,6 @@
 """A trained residual policy (``policy.npz``) in the real-time path: ``run --listen --policy``
-against a replayer, ``deploy --policy`` against the stand-in, and a bad policy file refused.
+against a replayer, ``deploy --policy`` against the stand-in (a test policy, and every policy
+shipped in ``policies/``), and a bad policy file refused.
 
 The test policy outputs a constant action (1, -1): the CoM reference moves by the residual
 bound, 2 cm forward and 2 cm to the right, which the robot's measured CoM must show beside a
@@ -13,7 +14,8 @@ import json
 import numpy as np
 import pinocchio as pin
 import pytest
-from test_deploy import Command
+from conftest import PROJECT_ROOT
+from test_deploy import Command, assert_rate_limits_hold
 
 from nao_imitation_env.policy.mlp import MlpPolicy
 from nao_imitation_env.realtime.recording import read_robot_log
@@ -54,6 +56,24 @@ def run_listen(take_path, record, *extra: str) -> tuple[dict, Command]:
     assert code == 0, run.stderr()
     assert "torch imported: False" in run.stderr()
     return json.loads(out), run
+
+
+def deploy_take(robot_url, take_path, policy, tmp_path, *extra: str) -> tuple[dict, dict]:
+    """``deploy --source TAKE --policy POLICY`` in a process that must not import torch: its
+    JSON result and its robot log."""
+    record = tmp_path / "deploy"
+    deploy = Command(
+        "deploy", "--robot", robot_url, "--source", str(take_path), "--json",
+        "--record", str(record), "--policy", str(policy), *extra,
+        launcher=NO_TORCH,
+    )  # fmt: skip
+    try:
+        code, out = deploy.finish()
+    finally:
+        deploy.kill()
+    assert code == 0, deploy.stderr()
+    assert "torch imported: False" in deploy.stderr()
+    return json.loads(out), read_robot_log(record)
 
 
 def measured_com_mid_feet(log: dict) -> np.ndarray:
@@ -104,24 +124,49 @@ def test_run_listen_with_a_policy_npz_applies_its_residual_without_torch(
 def test_deploy_with_a_policy_drives_the_standin_from_a_take(
     standin, real_takes_dir, policy_npz, tmp_path
 ):
-    record = tmp_path / "deploy"
-    deploy = Command(
-        "deploy", "--robot", standin.url, "--source", str(real_takes_dir / TAKE), "--dry-run",
-        "--seconds", "4", "--json", "--record", str(record), "--policy", str(policy_npz.parent),
-        launcher=NO_TORCH,
-    )  # fmt: skip
-    try:
-        code, out = deploy.finish()
-    finally:
-        deploy.kill()
-    assert code == 0, deploy.stderr()
-    assert "torch imported: False" in deploy.stderr()
-    result = json.loads(out)
+    result, log = deploy_take(
+        standin.url,
+        real_takes_dir / TAKE,
+        policy_npz.parent,
+        tmp_path,
+        "--seconds",
+        "4",
+        "--dry-run",
+    )
     assert result["policy"] == str(policy_npz) and result["stop_reason"] == "duration"
-    log = read_robot_log(record)
     imitating = log["mode"] == 1
     assert imitating.sum() > 20
     np.testing.assert_allclose(log["residual_com_m"][imitating][-1], ACTION * BOUND_M)
+
+
+@pytest.fixture()
+def own_standin():
+    """A stand-in NAO of this test alone: a session that drives it puts it to rest, after which
+    it tips over."""
+    from standin_process import StandinProcess
+
+    with StandinProcess() as process:
+        yield process
+
+
+@pytest.mark.parametrize(
+    "folder",
+    sorted(p.parent for p in (PROJECT_ROOT / "policies").glob("*/policy.npz")),
+    ids=lambda p: p.name,
+)
+def test_a_shipped_policy_drives_the_standin_within_its_bound_and_the_limits(
+    own_standin, real_takes_dir, folder, tmp_path
+):
+    result, log = deploy_take(
+        own_standin.url, real_takes_dir / TAKE, folder, tmp_path, "--seconds", "6"
+    )
+    assert not result["fell"] and result["limit_violations"] == 0
+    assert_rate_limits_hold(log["q_cmd_rad"])
+    residual = log["residual_com_m"][log["mode"] == 1]
+    bound = MlpPolicy.load(folder).action_scale
+    assert len(residual) > 50 and np.all(np.isfinite(residual))
+    assert np.all(np.abs(residual) <= bound + 1e-12)
+    assert np.ptp(residual, axis=0).max() > 1e-4  # it responds to what it observes
 
 
 @pytest.mark.parametrize("command", ["deploy", "run"])
