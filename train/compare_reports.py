@@ -25,13 +25,18 @@ from pathlib import Path
 from nao_imitation_env.evaluation.report import load_report
 
 
+def episode_key(episode: dict) -> tuple:
+    """(take, speed, seed): which episode a report row is."""
+    return episode["take"], float(episode["speed"]), int(episode["seed"])
+
+
 def episode_keys(report: dict) -> set[tuple]:
-    return {(e["take"], float(e["speed"]), int(e["seed"])) for e in report["episodes"]}
+    return {episode_key(e) for e in report["episodes"]}
 
 
 def fallen(report: dict) -> set[tuple]:
-    """(take, speed, seed) of the episodes that fell."""
-    return {(e["take"], float(e["speed"]), int(e["seed"])) for e in report["episodes"] if e["fell"]}
+    """The keys of the episodes that fell."""
+    return {episode_key(e) for e in report["episodes"] if e["fell"]}
 
 
 def listing(episodes: set[tuple]) -> str:
