@@ -30,10 +30,12 @@ action, so training starts from that constant residual instead of from zero) and
 ``learn_action_dims`` (PPO: the action indices it learns, for example ``[0]`` for x only;
 the others stay at their starting value).
 
-Environments run in ``SubprocVecEnv`` worker processes when there is more than one (default:
-one per core), else in-process. Everything is seeded from ``--seed`` (environment draws and
-network initialisation); SB3 on CPU with one environment repeats a run exactly, more workers
-repeat it up to the order of floating-point reductions.
+Environments run in worker processes when there is more than one (default: one per core), else
+in-process. The workers are :class:`~nao_imitation_env.envs.subproc.PrefetchingSubprocVecEnv`'s:
+SB3's ``SubprocVecEnv`` whose workers build each next episode while they wait, so that one
+environment's reset does not hold the others up (the same episodes). Everything is seeded from
+``--seed`` (environment draws and network initialisation); SB3 on CPU with one environment
+repeats a run exactly, more workers repeat it up to the order of floating-point reductions.
 """
 
 from __future__ import annotations
@@ -282,10 +284,11 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
     import stable_baselines3 as sb3
     import torch
     from stable_baselines3.common.callbacks import CallbackList
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from nao_imitation_env.envs import ENV_ID
     from nao_imitation_env.envs.nao_imitation import default_takes
+    from nao_imitation_env.envs.subproc import PrefetchingSubprocVecEnv
     from nao_imitation_env.evaluation.takes import resolve_takes
     from nao_imitation_env.policy.export import CARD_KEYS
 
@@ -301,7 +304,7 @@ def train(config: dict[str, Any], out: Path, progress: bool = True) -> Path:
         make_env_fn(takes, speeds, rank, seed, world, weights, take_weights)
         for rank in range(n_envs)
     ]
-    env = SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
+    env = PrefetchingSubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
     if config.get("normalize", False):
         gamma = float(config.get(config["algo"], {}).get("gamma", 0.99))
         env = VecNormalize(env, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=gamma)

@@ -23,6 +23,14 @@ frame for ``settle_s`` (``EpisodeConfig.settle_s``, 1.5 s): those steps are part
 (a fall then terminates it), the episode's errors are averaged over the take alone.
 Everything is deterministic under ``reset(seed=...)``.
 
+A reset simulates the stand and the preroll (some hundred control ticks). ``prepare_next_episode()``
+builds the next episode ahead, one simulated tick per call: it makes the draws the next
+``reset()`` would make, in the same order, and the ``reset()`` that follows (without a seed or
+options) finishes and starts that episode, the same bit for bit as one built there. A reset with
+a seed or options discards it and undoes its draws. A vectorised environment's worker calls it
+while it waits for its next command (:mod:`nao_imitation_env.envs.subproc`), so that one
+environment's reset does not hold the others up.
+
 ## Action space
 ``Box(-1, 1, (2,), float32)``; values outside are clipped.
 
@@ -117,10 +125,12 @@ reward_weights=None, render_mode=None, world=None, take_weights=None)``, see
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -176,6 +186,19 @@ def _take_probabilities(weights: Sequence[float] | None, n_takes: int) -> np.nda
     if not (np.all(np.isfinite(w)) and np.all(w >= 0.0) and w.sum() > 0.0):
         raise ValueError(f"take_weights must be finite, >= 0 and not all 0: {w.tolist()}")
     return w / w.sum()
+
+
+@dataclass
+class _NextEpisode:
+    """An episode drawn ahead of its reset: its draws, and its loop being reset tick by tick."""
+
+    rng_state: dict[str, Any]  # the generator's state before the draws, to undo them
+    path: Path
+    speed: float
+    sim_seed: int
+    loop: ClosedLoop
+    ticks: Iterator[None]  # ClosedLoop.resetting(); exhausted when the episode is ready
+    ready: bool = False
 
 
 class NaoImitationEnv(gym.Env):
@@ -243,6 +266,7 @@ class NaoImitationEnv(gym.Env):
         self._take_path: Path | None = None
         self._take_name = ""
         self._sim_seed = 0
+        self._next: _NextEpisode | None = None
 
     @property
     def dt(self) -> float:
@@ -251,47 +275,71 @@ class NaoImitationEnv(gym.Env):
 
     # -- Gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Start an episode: a take and a speed from ``options`` or drawn from the generator."""
+        """Start an episode: a take and a speed from ``options`` or drawn from the generator
+        (the episode :meth:`prepare_next_episode` built, when there is one and neither a seed
+        nor options are given)."""
+        ahead, self._next = self._next, None
+        if ahead is not None and (seed is not None or options):
+            ahead.loop.close()  # not the episode asked for: as if it had never been drawn
+            self.np_random.bit_generator.state = ahead.rng_state
+            ahead = None
         super().reset(seed=seed)
-        options = options or {}
-        rng = self.np_random
-        # Draw all three numbers every time so a fixed take or speed leaves the others unchanged.
-        if self.take_probabilities is None:
-            take_index = int(rng.integers(len(self.takes)))
-        else:
-            take_index = int(rng.choice(len(self.takes), p=self.take_probabilities))
-        speed = float(rng.uniform(*self.speed_range))
-        self._sim_seed = int(rng.integers(2**31 - 1))
-        path = self.takes[take_index]
-        if options.get("take") is not None:
-            path = Path(options["take"])
-            if not path.is_file():
-                raise TakeNotFoundError(f"reset(options={{'take': ...}}): no such take {path}")
-        if options.get("speed") is not None:
-            speed = float(options["speed"])
-            if not MIN_SPEED <= speed <= MAX_SPEED:
-                raise ValueError(f"reset: speed {speed} outside [{MIN_SPEED}, {MAX_SPEED}]")
-        config = self.episode_config
-        if options.get("settle_s") is not None:
-            settle_s = float(options["settle_s"])
-            if not (math.isfinite(settle_s) and settle_s >= 0.0):
-                raise ValueError(f"reset: settle_s {settle_s} must be a number of seconds >= 0")
-            config = dataclasses.replace(config, settle_s=settle_s)
+        if ahead is None:
+            path, speed, sim_seed, config = self._draw(options or {})  # raises on bad options
         if self.loop is not None:
             self.loop.close()
+        if ahead is None:
+            self.loop = self._new_loop(path, speed, sim_seed, config)
+            self.loop.reset()
+        else:
+            for _ in ahead.ticks:  # what the idle moments left of its reset
+                pass
+            path, sim_seed, self.loop = ahead.path, ahead.sim_seed, ahead.loop
+        self._sim_seed = sim_seed
         self._take_path = path
         self._take_name = take_name(path)
-        self.loop = ClosedLoop(
-            self._take(path), speed, self._sim_seed, nao=self._nao, config=config
-        )
-        self.loop.lifts = self._lifts(path)
-        self.loop.reset()
         self._observer.control_period_s = self.loop.sim.control_period_s
         self._observer.reset()
         self._preview = ComPreview(self.loop.take)
         self._figure = None
         obs = observe_loop(self._observer, self.loop, self._preview)
         return obs, self._info(dict.fromkeys(TICK_METRIC_NAMES), {})
+
+    def prepare_next_episode(self) -> bool:
+        """Build the next episode ahead of its :meth:`reset`, one simulated tick per call.
+
+        The first call after a reset draws the next episode's take, speed and simulator seed
+        (as :meth:`reset` would) and builds its loop; each further call simulates one tick of
+        its stand or preroll. Returns True while there is more to do, False once the episode is
+        ready (or before the first reset). Should building it fail, it is dropped and its draws
+        undone, so that the next :meth:`reset` builds it again and raises there.
+        """
+        if self.loop is None:
+            return False
+        ahead = self._next
+        if ahead is None:
+            rng_state = copy.deepcopy(self.np_random.bit_generator.state)
+            try:
+                path, speed, sim_seed, config = self._draw({})
+                loop = self._new_loop(path, speed, sim_seed, config)
+            except Exception:  # noqa: BLE001  (the reset that needs the episode raises it)
+                self.np_random.bit_generator.state = rng_state
+                return False
+            self._next = _NextEpisode(rng_state, path, speed, sim_seed, loop, loop.resetting())
+            return True
+        if ahead.ready:
+            return False
+        try:
+            next(ahead.ticks)
+        except StopIteration:
+            ahead.ready = True
+            return False
+        except Exception:  # noqa: BLE001  (as above)
+            self._next = None
+            ahead.loop.close()
+            self.np_random.bit_generator.state = ahead.rng_state
+            return False
+        return True
 
     def step(self, action):
         """One control tick with ``action`` (2,) in [-1, 1] (clipped) as the CoM residual."""
@@ -334,6 +382,9 @@ class NaoImitationEnv(gym.Env):
         return self._renderer.render()
 
     def close(self) -> None:
+        if self._next is not None:
+            self._next.loop.close()
+            self._next = None
         if self.loop is not None:
             self.loop.close()
             self.loop = None
@@ -342,15 +393,51 @@ class NaoImitationEnv(gym.Env):
             self._renderer = None
 
     # -- internals -----------------------------------------------------------------------------
+    def _draw(self, options: dict[str, Any]) -> tuple[Path, float, int, EpisodeConfig]:
+        """The next episode's take, speed, simulator seed and settings, from the generator and
+        ``options``."""
+        rng = self.np_random
+        # Draw all three numbers every time so a fixed take or speed leaves the others unchanged.
+        if self.take_probabilities is None:
+            take_index = int(rng.integers(len(self.takes)))
+        else:
+            take_index = int(rng.choice(len(self.takes), p=self.take_probabilities))
+        speed = float(rng.uniform(*self.speed_range))
+        sim_seed = int(rng.integers(2**31 - 1))
+        path = self.takes[take_index]
+        if options.get("take") is not None:
+            path = Path(options["take"])
+            if not path.is_file():
+                raise TakeNotFoundError(f"reset(options={{'take': ...}}): no such take {path}")
+        if options.get("speed") is not None:
+            speed = float(options["speed"])
+            if not MIN_SPEED <= speed <= MAX_SPEED:
+                raise ValueError(f"reset: speed {speed} outside [{MIN_SPEED}, {MAX_SPEED}]")
+        config = self.episode_config
+        if options.get("settle_s") is not None:
+            settle_s = float(options["settle_s"])
+            if not (math.isfinite(settle_s) and settle_s >= 0.0):
+                raise ValueError(f"reset: settle_s {settle_s} must be a number of seconds >= 0")
+            config = dataclasses.replace(config, settle_s=settle_s)
+        return path, speed, sim_seed, config
+
+    def _new_loop(
+        self, path: Path, speed: float, sim_seed: int, config: EpisodeConfig
+    ) -> ClosedLoop:
+        """The closed loop of one episode, not yet reset."""
+        loop = ClosedLoop(self._take(path), speed, sim_seed, nao=self._nao, config=config)
+        loop.lifts = self._lifts(path, loop)
+        return loop
+
     def _take(self, path: Path):
         if path not in self._take_cache:
             self._take_cache[path] = read_mvnx(path)
         return self._take_cache[path]
 
-    def _lifts(self, path: Path) -> LiftPreview:
+    def _lifts(self, path: Path, loop: ClosedLoop) -> LiftPreview:
         """The take's upcoming lifts, retargeted once per take (any speed reads them)."""
         if path not in self._lift_cache:
-            retarget = self.loop.controller.config.retarget
+            retarget = loop.controller.config.retarget
             self._lift_cache[path] = LiftPreview.of_take(self._take(path), retarget)
         return self._lift_cache[path]
 

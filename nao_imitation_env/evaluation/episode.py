@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -198,6 +198,14 @@ class ClosedLoop:
     # -- the loop ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
         """Start pose (seeded offsets), hold ``stand``, engage, then start the take."""
+        for _ in self.resetting(seed):
+            pass
+
+    def resetting(self, seed: int | None = None) -> Iterator[None]:
+        """:meth:`reset` one simulated tick at a time: yields after each tick of the stand and
+        the preroll, and is done when the take is ready to start. A caller can spread a reset
+        over idle moments (a vectorised environment's worker between two commands); the ticks
+        are the same whatever happens between them."""
         if seed is not None:
             self.seed = int(seed)
         sim = self.sim
@@ -210,11 +218,12 @@ class ClosedLoop:
         for _ in range(round(self.config.stand_s / sim.control_period_s)):
             sim.send(standing.filter(stand, sim.time_s, new_reference=True))
             sim.wait_next_tick()
+            yield
         self.state = sim.read_state()
         self.truth = sim.ground_truth()
         self.controller.reset(self.state, last_command_rad=standing.last_command_rad)
         self.to_world = _ToWorld(controller_frame_in_world(self.truth))
-        self._preroll()
+        yield from self._preroll()
         self.source = TakeSource(self.take, self.speed, start_s=sim.time_s)
         if self.lifts is None:
             self.lifts = LiftPreview.of_take(self.take, self.controller.config.retarget)
@@ -227,7 +236,7 @@ class ClosedLoop:
         self.frame = None
         self._held_ticks = 0
 
-    def _preroll(self) -> None:
+    def _preroll(self) -> Iterator[None]:
         """Feed ``preroll_s`` of the take's start pose held still (one new frame a tick)."""
         sim = self.sim
         n = round(self.config.preroll_s / sim.control_period_s)
@@ -235,6 +244,7 @@ class ClosedLoop:
             sim.send(self.controller.step(frame, self.state))
             sim.wait_next_tick()
             self.state = sim.read_state()
+            yield
         self.truth = sim.ground_truth()
 
     def tick(self, residual_com_m: np.ndarray | None = None) -> GroundTruth:
