@@ -5,14 +5,15 @@ SB3's vectorised environments step in lockstep: each step waits for the slowest 
 steps' worth of work), and SB3 resets an environment inside the step that ended its episode, so
 in a plain ``SubprocVecEnv`` every worker waits whenever one of them resets.
 
-In :class:`PrefetchingSubprocVecEnv` each worker, once it has answered a command and until the
-next one arrives, calls its environment's
+In :class:`PrefetchingSubprocVecEnv` a worker that has waited :data:`IDLE_GRACE_S` for its next
+command calls its environment's
 :meth:`~nao_imitation_env.envs.nao_imitation.NaoImitationEnv.prepare_next_episode` (one simulated
-tick per call); the reset at the end of the episode then only finishes what is left. That is
-time the worker would otherwise spend waiting for the other workers, the policy and the PPO
-update. The episodes are the same bit for bit as in ``SubprocVecEnv`` (same draws, same ticks;
-only when the work is done changes), so training is too. Environments without
-``prepare_next_episode`` run as in ``SubprocVecEnv``.
+tick per call) until the command arrives; the reset at the end of the episode then only finishes
+what is left. Those are the long waits: for another worker's reset, and for the policy update
+between two rollouts. In the short waits between two steps of a rollout a tick would only delay
+the next step, so none is begun there. The episodes are the same bit for bit as in
+``SubprocVecEnv`` (same draws, same ticks; only when the work is done changes), so training is
+too. Environments without ``prepare_next_episode`` run as in ``SubprocVecEnv``.
 
 The workers speak ``SubprocVecEnv``'s command protocol (``step``, ``reset``, ``env_method``,
 ``get_attr``, ...), so every ``VecEnv`` method and wrapper (``VecNormalize``) works unchanged.
@@ -30,6 +31,11 @@ import gymnasium as gym
 from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper
+
+#: How long a worker waits for its next command before it builds the next episode, s: longer
+#: than the wait between two steps of a rollout (the slowest worker's step, the policy's forward
+#: pass), shorter than a reset.
+IDLE_GRACE_S = 0.003
 
 
 def _step(env: gym.Env, action: Any, last_reset_info: dict[str, Any]):
@@ -84,7 +90,7 @@ def _worker(remote: Connection, parent_remote: Connection, env_fn: CloudpickleWr
     reset_info: dict[str, Any] = {}
     try:
         while True:
-            if prepare is not None:
+            if prepare is not None and not remote.poll(IDLE_GRACE_S):
                 while not remote.poll() and prepare():
                     pass
             cmd, data = remote.recv()
