@@ -131,7 +131,9 @@ def vec_rollout(vec_cls, n_steps: int) -> tuple[list, int]:
         env.seed(11)
         out = [env.reset().tobytes()]
         dones_seen = 0
-        for _ in range(n_steps):
+        for i in range(n_steps):
+            if i % 20 == 0:
+                time.sleep(0.05)  # a wait long enough for the workers to build ahead
             obs, rewards, dones, infos = env.step(np.zeros((2, 2), dtype=np.float32))
             dones_seen += int(dones.sum())
             infos = [
