@@ -194,7 +194,6 @@ class _NextEpisode:
 
     rng_state: dict[str, Any]  # the generator's state before the draws, to undo them
     path: Path
-    speed: float
     sim_seed: int
     loop: ClosedLoop
     ticks: Iterator[None]  # ClosedLoop.resetting(); exhausted when the episode is ready
@@ -284,20 +283,14 @@ class NaoImitationEnv(gym.Env):
             self.np_random.bit_generator.state = ahead.rng_state
             ahead = None
         super().reset(seed=seed)
-        if ahead is None:
-            path, speed, sim_seed, config = self._draw(options or {})  # raises on bad options
+        episode = ahead or self._begin_episode(options or {})  # raises on bad options
         if self.loop is not None:
             self.loop.close()
-        if ahead is None:
-            self.loop = self._new_loop(path, speed, sim_seed, config)
-            self.loop.reset()
-        else:
-            for _ in ahead.ticks:  # what the idle moments left of its reset
-                pass
-            path, sim_seed, self.loop = ahead.path, ahead.sim_seed, ahead.loop
-        self._sim_seed = sim_seed
-        self._take_path = path
-        self._take_name = take_name(path)
+        self.loop = episode.loop
+        for _ in episode.ticks:  # all of its reset, or what the idle moments left of it
+            pass
+        self._sim_seed, self._take_path = episode.sim_seed, episode.path
+        self._take_name = take_name(episode.path)
         self._observer.control_period_s = self.loop.sim.control_period_s
         self._observer.reset()
         self._preview = ComPreview(self.loop.take)
@@ -318,14 +311,10 @@ class NaoImitationEnv(gym.Env):
             return False
         ahead = self._next
         if ahead is None:
-            rng_state = copy.deepcopy(self.np_random.bit_generator.state)
             try:
-                path, speed, sim_seed, config = self._draw({})
-                loop = self._new_loop(path, speed, sim_seed, config)
+                self._next = self._begin_episode({})
             except Exception:  # noqa: BLE001  (the reset that needs the episode raises it)
-                self.np_random.bit_generator.state = rng_state
                 return False
-            self._next = _NextEpisode(rng_state, path, speed, sim_seed, loop, loop.resetting())
             return True
         if ahead.ready:
             return False
@@ -421,13 +410,18 @@ class NaoImitationEnv(gym.Env):
             config = dataclasses.replace(config, settle_s=settle_s)
         return path, speed, sim_seed, config
 
-    def _new_loop(
-        self, path: Path, speed: float, sim_seed: int, config: EpisodeConfig
-    ) -> ClosedLoop:
-        """The closed loop of one episode, not yet reset."""
-        loop = ClosedLoop(self._take(path), speed, sim_seed, nao=self._nao, config=config)
-        loop.lifts = self._lifts(path, loop)
-        return loop
+    def _begin_episode(self, options: dict[str, Any]) -> _NextEpisode:
+        """The next episode drawn (:meth:`_draw`) and its loop built, not yet reset. Raising,
+        it leaves the generator as it was."""
+        rng_state = copy.deepcopy(self.np_random.bit_generator.state)
+        try:
+            path, speed, sim_seed, config = self._draw(options)
+            loop = ClosedLoop(self._take(path), speed, sim_seed, nao=self._nao, config=config)
+            loop.lifts = self._lifts(path, loop)
+        except BaseException:
+            self.np_random.bit_generator.state = rng_state
+            raise
+        return _NextEpisode(rng_state, path, sim_seed, loop, loop.resetting())
 
     def _take(self, path: Path):
         if path not in self._take_cache:
