@@ -1,0 +1,175 @@
+"""Where a NaoImitation-v0 step spends its CPU time, stage by stage.
+
+Run from the project root::
+
+    python benchmarks/env_stages.py [--world nominal|robot] [--steps N] [--seed S]
+
+The environment is stepped with the zero action for ``--steps`` steps from ``reset(seed=S)``
+(resetting at the end of an episode; the resets are left out). Each stage below is a method or
+function wrapped by a timer of this thread's CPU time (``time.thread_time``). A stage's *self*
+time is its own time less that of the stages called inside it, so the self times add up to the
+whole step; its *total* time includes them. Printed: per stage, in the order of first calls and
+indented under the stage that calls it, the mean self and total CPU ms per step and the self
+share of the step; last the step's CPU time with and without the timers (the timers' own cost
+is in the difference: a few microseconds per wrapped call).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections import defaultdict
+
+import gymnasium as gym
+import numpy as np
+
+import nao_imitation_env.envs  # noqa: F401  (registers NaoImitation-v0)
+from nao_imitation_env.control import controller, cop, feasibility, safety, servo, stiffness
+from nao_imitation_env.envs import nao_imitation
+from nao_imitation_env.evaluation import episode, metrics
+from nao_imitation_env.hqp import solver
+from nao_imitation_env.human import source
+from nao_imitation_env.policy import observation
+from nao_imitation_env.retarget import retargeter
+from nao_imitation_env.transport import mujoco_sim
+
+#: (owner, attribute, label): the stages timed. An owner is a class or a module (a function
+#: is wrapped where its caller looks it up).
+STAGES = (
+    (nao_imitation.NaoImitationEnv, "step", "env.step"),
+    (source.TakeSource, "latest", "take frame interpolation"),
+    (controller.Controller, "prepare", "controller.prepare"),
+    (controller.Controller, "_make_info", "step info (the last tick's)"),
+    (feasibility.MeasuredCapturePoint, "update", "measured capture point"),
+    (cop.FsrCop, "measure", "measured CoP"),
+    (solver.HierarchicalQP, "prepare", "hierarchy: kinematics, configuration rows"),
+    (controller.Controller, "step", "controller.step"),
+    (retargeter.Retargeter, "step", "retargeter"),
+    (retargeter, "human_keypoints", "keypoints"),
+    (retargeter, "scale_to_robot", "scaling"),
+    (retargeter, "map_joints", "joint mapping"),
+    (controller.Controller, "_update_contact", "contact"),
+    (controller.Controller, "_balance", "balance filter"),
+    (controller.Controller, "_set_hqp_targets", "task targets"),
+    (solver.HierarchicalQP, "solve", "hierarchy solve"),
+    (stiffness.LegStiffnessEstimate, "measured", "leg-gain estimate"),
+    (servo.ServoFeedforward, "command", "servo feedforward"),
+    (safety.SafetyLayer, "filter", "safety layer"),
+    (mujoco_sim.MujocoTransport, "send", "sim.send"),
+    (mujoco_sim.MujocoTransport, "wait_next_tick", "physics (substeps)"),
+    (mujoco_sim.MujocoTransport, "read_state", "readings"),
+    (mujoco_sim.MujocoTransport, "ground_truth", "ground truth"),
+    (metrics.EpisodeMetrics, "add", "metrics"),
+    (nao_imitation, "observe_loop", "observation"),
+    (observation.ComPreview, "at", "CoM preview"),
+    (observation.Observer, "observe", "observation vector"),
+    (nao_imitation.NaoImitationEnv, "_reward_terms", "reward"),
+    (nao_imitation.NaoImitationEnv, "_info", "info"),
+    (episode.ClosedLoop, "result", "episode record"),
+)
+
+
+class StageTimer:
+    """Wraps each stage; keeps per label the CPU seconds in total and less its inner stages."""
+
+    def __init__(self) -> None:
+        self.total_s: dict[str, float] = defaultdict(float)
+        self.self_s: dict[str, float] = defaultdict(float)
+        self.depth: dict[str, int] = {}  # nesting at the first call, in call order
+        self._inner_s = [0.0]  # per open stage: CPU seconds of the stages inside it
+        self._originals: list[tuple[object, str, object]] = []
+
+    def wrap(self, owner: object, name: str, label: str) -> None:
+        if not hasattr(owner, name):
+            raise AttributeError(f"env_stages: {owner!r} has no {name!r}; update STAGES")
+        original = getattr(owner, name)
+        self._originals.append((owner, name, original))
+
+        def timed(*args, **kwargs):
+            self.depth.setdefault(label, len(self._inner_s) - 1)
+            self._inner_s.append(0.0)
+            t0 = time.thread_time()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                spent = time.thread_time() - t0
+                inner = self._inner_s.pop()
+                self.total_s[label] += spent
+                self.self_s[label] += spent - inner
+                self._inner_s[-1] += spent
+
+        setattr(owner, name, timed)
+
+    def unwrap(self) -> None:
+        for owner, name, original in reversed(self._originals):
+            setattr(owner, name, original)
+        self._originals.clear()
+
+    def clear(self) -> None:
+        self.total_s.clear()
+        self.self_s.clear()
+        self.depth.clear()
+
+    def snapshot(self) -> tuple[dict[str, float], dict[str, float]]:
+        return dict(self.total_s), dict(self.self_s)
+
+    def restore(self, snap: tuple[dict[str, float], dict[str, float]]) -> None:
+        self.total_s, self.self_s = defaultdict(float, snap[0]), defaultdict(float, snap[1])
+
+
+def cpu_per_step(env: gym.Env, steps: int, seed: int, timer: StageTimer | None) -> float:
+    """Mean CPU seconds per step, resets left out (and taken out of the stage times)."""
+    env.reset(seed=seed)
+    if timer is not None:
+        timer.clear()
+    action = np.zeros(2, dtype=np.float32)
+    spent = 0.0
+    for _ in range(steps):
+        t0 = time.thread_time()
+        _, _, terminated, truncated, _ = env.step(action)
+        spent += time.thread_time() - t0
+        if terminated or truncated:
+            snap = timer.snapshot() if timer is not None else None
+            env.reset()
+            if timer is not None:
+                timer.restore(snap)
+    return spent / steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--world", choices=("nominal", "robot"), default="nominal")
+    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    env = gym.make("NaoImitation-v0", world=args.world)
+    try:
+        plain_s = cpu_per_step(env, args.steps, args.seed, None)
+        timer = StageTimer()
+        for owner, name, label in STAGES:
+            timer.wrap(owner, name, label)
+        try:
+            timed_s = cpu_per_step(env, args.steps, args.seed, timer)
+        finally:
+            timer.unwrap()
+    finally:
+        env.close()
+
+    step_s = timer.total_s["env.step"]
+    print(f"{args.steps} zero-action steps, {args.world} world, seed {args.seed}; CPU ms per step")
+    print(f"{'stage':<48} {'self':>7} {'total':>7} {'self share':>10}")
+    for label in timer.depth:
+        name = "  " * timer.depth[label] + label
+        print(
+            f"{name:<48} {timer.self_s[label] / args.steps * 1e3:7.3f} "
+            f"{timer.total_s[label] / args.steps * 1e3:7.3f} "
+            f"{timer.self_s[label] / step_s:10.1%}"
+        )
+    print(
+        f"CPU per step: {plain_s * 1e3:.3f} ms without the timers, {timed_s * 1e3:.3f} ms with them"
+    )
+
+
+if __name__ == "__main__":
+    main()
