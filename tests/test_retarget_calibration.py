@@ -12,6 +12,8 @@ from test_retarget_poses import ANKLE_HEIGHT_M, Poser, points, random_suit, rx, 
 from nao_imitation_env.human import synth
 from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.mvnx import read_mvnx
+from nao_imitation_env.human.segments import SEGMENT_NAMES
+from nao_imitation_env.human.transforms import excerpt
 from nao_imitation_env.retarget import CalibrationError, HumanCalibration
 from nao_imitation_env.retarget.geometry import yaw_of
 from nao_imitation_env.retarget.human_com import segment_com_world
@@ -95,6 +97,10 @@ def test_every_real_take_calibrates(real_takes):
         # The floor lies under the ankles by about the ankle height of the take's foot model.
         ankle_to_heel = -take.points["LeftFoot"]["pLeftHeelFoot"][2]
         assert calib.ankle_height_m[0] == pytest.approx(ankle_to_heel, abs=0.02), where
+        # Every real take starts standing: its trunk and legs are measured, not assumed.
+        assert not {"Pelvis", "T8", "LeftUpperLeg", "RightUpperLeg", "LeftFoot", "RightFoot"} & set(
+            calib.fallback_segments
+        ), where
 
 
 def test_real_takes_have_their_floor_where_their_world_puts_it(real_takes):
@@ -128,3 +134,47 @@ def test_synthetic_takes_calibrate_to_their_body(motion):
     knee = take.points["LeftUpperLeg"]["jLeftKnee"]
     assert calib.lengths_m["thigh"][0] == pytest.approx(np.linalg.norm(knee), abs=1e-6)
     assert calib.pelvis_height_m == pytest.approx(take.positions[0, 0, 2], abs=0.01)
+
+
+def _npose_and_excerpt(motion: str, frame_of):
+    take = synth.generate(motion)
+    start = take.times[frame_of(take)]
+    return HumanCalibration.from_take(take), HumanCalibration.from_take(excerpt(take, start))
+
+
+def test_a_take_that_starts_in_a_squat_calibrates_as_if_standing():
+    pelvis_z = synth.generate("squat").positions[:, 0, 2]
+    assert pelvis_z.min() < pelvis_z[0] - 0.2  # a deep squat
+    npose, crouched = _npose_and_excerpt("squat", lambda take: int(np.argmin(pelvis_z)))
+    # Knees bent and trunk leaning far over: both legs and the trunk stand in as in an N-pose.
+    for group in (
+        ("Pelvis", "T8", "Head"),
+        *(f"{s}UpperLeg {s}Foot".split() for s in "Left Right".split()),
+    ):
+        assert set(group) <= set(crouched.fallback_segments)
+    assert crouched.pelvis_height_m == pytest.approx(npose.pelvis_height_m, abs=5e-3)
+    assert np.allclose(crouched.floor_z_world_m, npose.floor_z_world_m, atol=5e-3)
+    assert np.allclose(crouched.ankle_height_m, npose.ankle_height_m, atol=5e-3)
+    # The upright references stand in for the bent ones: a leg aligned in the crouch reads as
+    # straight, in the N-pose as it should.
+    thigh = SEGMENT_NAMES.index("LeftUpperLeg")
+    assert np.allclose(
+        crouched.reference_rotations[thigh], npose.reference_rotations[thigh], atol=0.02
+    )
+
+
+def test_a_take_that_starts_with_a_foot_up_puts_the_floor_under_the_standing_foot():
+    right_toe = SEGMENT_NAMES.index("RightToe")
+
+    def highest_foot(take):
+        return int(np.argmax(take.positions[:, right_toe, 2]))
+
+    take = synth.generate("kick")
+    assert take.positions[highest_foot(take), right_toe, 2] > take.positions[0, right_toe, 2] + 0.1
+    npose, kicking = _npose_and_excerpt("kick", highest_foot)
+    assert "RightUpperLeg" in kicking.fallback_segments
+    assert "LeftUpperLeg" not in kicking.fallback_segments
+    assert np.allclose(kicking.floor_z_world_m, npose.floor_z_world_m, atol=5e-3)
+    assert np.allclose(kicking.ankle_height_m, npose.ankle_height_m, atol=5e-3)
+    assert np.allclose(kicking.foot_point_z_world_m, npose.foot_point_z_world_m, atol=5e-3)
+    assert kicking.pelvis_height_m == pytest.approx(npose.pelvis_height_m, abs=5e-3)

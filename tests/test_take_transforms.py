@@ -1,15 +1,16 @@
 """Mirrored copies of takes for held-out evaluation: written as MVNX, read back the same, and
-mirroring twice gives the take back."""
+mirroring twice gives the take back. Excerpts: the take from a later time on, as recorded."""
 
 from __future__ import annotations
 
 import importlib.util
 
 import numpy as np
+import pytest
 from conftest import PROJECT_ROOT
 
 from nao_imitation_env.human.mvnx import read_mvnx
-from nao_imitation_env.human.transforms import mirrored
+from nao_imitation_env.human.transforms import excerpt, mirrored
 
 KICK = PROJECT_ROOT / "mocap" / "demo" / "kick.mvnx"
 
@@ -32,3 +33,19 @@ def test_mirror_script_writes_the_mirrored_take(tmp_path):
     np.testing.assert_array_equal(twice.positions, take.positions)
     np.testing.assert_array_equal(twice.orientations, take.orientations)
     assert script.main([str(tmp_path / "absent.mvnx"), "--out", str(tmp_path)]) == 1
+
+
+def test_an_excerpt_is_the_take_from_its_start_on_as_recorded():
+    take = read_mvnx(KICK)
+    cut = excerpt(take, 2.0)
+    first = int(np.searchsorted(take.times, 2.0))
+    assert cut.start_s == pytest.approx(2.0, abs=1.0 / take.frame_rate)
+    assert cut.num_frames == take.num_frames - first
+    np.testing.assert_array_equal(cut.times, take.times[first:])
+    np.testing.assert_array_equal(cut.frame_indices, take.frame_indices[first:])
+    for name in ("positions", "orientations", "joint_angles", "com", "foot_contacts"):
+        np.testing.assert_array_equal(getattr(cut, name), getattr(take, name)[first:], name)
+    assert cut.points == take.points and cut.frame_rate == take.frame_rate
+    np.testing.assert_array_equal(take.times[:first], read_mvnx(KICK).times[:first])  # intact
+    with pytest.raises(ValueError, match="after the take's last frame"):
+        excerpt(take, take.times[-1] + 0.1)

@@ -89,3 +89,23 @@ def mirrored(take: Take) -> Take:
         **_map_optional(take, _AXIAL_FIELDS, per_segment(flip_xz)),
         **_map_optional(take, ("com_velocity", "com_acceleration"), lambda a: a * flip_y),
     )
+
+
+def excerpt(take: Take, start_s: float) -> Take:
+    """The frames of ``take`` from take time ``start_s`` on, times and frame indices unchanged.
+
+    A recording that starts mid-motion (a person already squatting, a foot already up), for
+    testing calibration and control on starts other than the N-pose.
+    """
+    i = int(np.searchsorted(take.times, start_s, side="left"))
+    if i >= take.num_frames:
+        raise ValueError(
+            f"excerpt: start {start_s:.3f} s is after the take's last frame "
+            f"({take.times[-1]:.3f} s)"
+        )
+    per_frame = {
+        f.name: getattr(take, f.name)[i:]
+        for f in dataclasses.fields(take)
+        if isinstance(getattr(take, f.name), np.ndarray)
+    }
+    return dataclasses.replace(take, **per_frame)

@@ -11,7 +11,12 @@ frames (the first frames of a take, or the first frames received from a live str
   tip). Real takes differ in origin and floor height (0.0 m, -0.85 m, ...), so nothing assumes
   z = 0. Without points (a live stream) the sole is put ``BALL_HEIGHT_RATIO`` times the ankle to
   ball-of-foot distance below the Toe segment origin (the ball joint), an anthropometric guess.
-- **Heights**: pelvis (hip-joint centre) and ankles above the floor.
+  Soles more than ``MAX_FLOOR_MISMATCH_M`` apart in height mean a raised foot: the floor is the
+  lower sole for both feet.
+- **Heights**: pelvis (hip-joint centre) and ankles above the floor; the ankle height is measured
+  from each foot's own sole. If a leg is not upright (see the fallback below) the pelvis height
+  is the legs' length, thigh + shank + ankle height, as in a standing N-pose, and a leg that is
+  not upright takes the other foot's measures (ankle height, heel and toe extents, sole points).
 - **Segment lengths** between MVN segment origins (which are the joint centres), see
   :data:`LENGTH_NAMES`. They are pose independent, so any frames give them.
 - **Reference orientations** ``R_ref[s]`` (23 segments) and the **alignment** rotations
@@ -21,8 +26,11 @@ frames (the first frames of a take, or the first frames received from a live str
   joint mapping built on them is relative to the subject's own N-pose. If an arm does not hang at
   calibration (its upper arm or forearm more than ``npose_tolerance_rad`` from the vertical, e.g.
   a take that starts mid-gesture), that arm's references fall back to the ideal MVN N-pose
-  (:func:`~nao_imitation_env.retarget.body.canonical_npose_rotations`) turned by ``B0``; the
-  segments that fell back are listed in ``fallback_segments``.
+  (:func:`~nao_imitation_env.retarget.body.canonical_npose_rotations`) turned by ``B0``. The
+  trunk (pelvis, spine, neck, head, shoulders) and each leg fall back likewise, as a group, when
+  a line from joint to joint in it is more than the tolerance off its N-pose direction (a take
+  that starts in a squat, a bend or on one leg). The segments that fell back are listed in
+  ``fallback_segments``.
 - **Hand point** (palm centre) and **sole points** in their segment frames, used every frame.
 - **Feet**: ankle separation, each foot's toe-out angle, heel and toe extents from the ankle.
 - **CoM** at calibration (from the frames, or from segment masses if they have none).
@@ -43,7 +51,14 @@ from nao_imitation_env.human.frame import HumanFrame
 from nao_imitation_env.human.segments import SEGMENT_NAMES
 from nao_imitation_env.human.take import Take
 from nao_imitation_env.retarget import geometry as geo
-from nao_imitation_env.retarget.body import HEAD, LIMBS, NECK, SIDES, canonical_npose_rotations
+from nao_imitation_env.retarget.body import (
+    HEAD,
+    LIMBS,
+    NECK,
+    PELVIS,
+    SIDES,
+    canonical_npose_rotations,
+)
 
 #: Without sole points: the sole lies this fraction of the ankle to ball-joint distance below the
 #: ball joint (the real takes with points measure 0.08 to 0.15).
@@ -59,6 +74,49 @@ TOE_EXTENT_RATIO = 1.35
 MAX_CALIBRATION_LEAN_RAD = math.radians(45.0)
 #: Default duration of the N-pose window at the start of a take, seconds.
 DEFAULT_CALIBRATION_S = 0.2
+#: Soles further apart in height than this at calibration: one foot is off the floor, which is
+#: then the lower sole's for both feet (standing feet differ by under 1 cm in the real takes).
+MAX_FLOOR_MISMATCH_M = 0.03
+
+_SPINE = (PELVIS, *(SEGMENT_NAMES.index(n) for n in ("L5", "L3", "T12", "T8")))
+
+
+@dataclass(frozen=True)
+class _UprightGroup:
+    """Segments that fall back to the ideal N-pose together, judged by the lines from segment
+    origin to segment origin (joint centres) that point along ``direction`` in an N-pose. Joint
+    positions, unlike segment axes, do not depend on the suit's segment frames."""
+
+    segments: tuple[int, ...]
+    links: tuple[tuple[int, int], ...]
+    direction: tuple[float, float, float]
+
+    def is_off(self, pos: np.ndarray, tolerance_rad: float) -> bool:
+        """True if a link of ``pos`` (23, 3) is more than ``tolerance_rad`` off the direction."""
+        return any(
+            geo.angle_between(pos[b] - pos[a], np.array(self.direction)) > tolerance_rad
+            for a, b in self.links
+        )
+
+
+#: The trunk, judged by its spine (not by the neck: a subject standing in N-pose may look down),
+#: and each leg, judged by its thigh and shank (a standing foot's ankle to ball line slopes by
+#: 20 to 35 deg in the real takes, too close to the tolerance to judge by).
+_UPRIGHT_GROUPS: tuple[_UprightGroup, ...] = (
+    _UprightGroup(
+        segments=(*_SPINE, NECK, HEAD, *(limbs.shoulder for limbs in LIMBS)),
+        links=tuple(zip(_SPINE, (*_SPINE[1:], NECK), strict=True)),
+        direction=(0.0, 0.0, 1.0),
+    ),
+    *(
+        _UprightGroup(
+            segments=(m.thigh, m.shank, m.foot, m.toe),
+            links=((m.thigh, m.shank), (m.shank, m.foot)),
+            direction=(0.0, 0.0, -1.0),
+        )
+        for m in LIMBS
+    ),
+)
 
 #: Keys of :attr:`HumanCalibration.lengths_m`. Per-side entries hold a (2,) array (left, right).
 LENGTH_NAMES: tuple[str, ...] = (
@@ -237,6 +295,12 @@ class HumanCalibration:
                 for s in limbs.arm:
                     reference[s] = heading @ canonical[s]
                     fallback.append(SEGMENT_NAMES[s])
+        # Trunk and legs likewise (a take that starts in a squat, a bend or on one leg).
+        for group in _UPRIGHT_GROUPS:
+            if group.is_off(pos, npose_tolerance_rad):
+                for s in group.segments:
+                    reference[s] = heading @ canonical[s]
+                    fallback.append(SEGMENT_NAMES[s])
         alignment = np.einsum("sji,jk->sik", reference, heading)
 
         lengths = _lengths(pos)
@@ -315,9 +379,26 @@ class HumanCalibration:
             offsets.append(np.array(off, dtype=float))
 
         ankles = np.array([pos[limbs.foot] for limbs in LIMBS])
-        ankle_height = ankles[:, 2] - floor
+        ankle_height = ankles[:, 2] - floor  # above each foot's own sole
+        foot_point_z = np.array([[pos[m.foot, 2], pos[m.toe, 2]] for m in LIMBS])
+        if abs(floor[0] - floor[1]) > MAX_FLOOR_MISMATCH_M:
+            # A raised foot: the floor is under the other one, and the raised foot's joints
+            # rest that much lower on it.
+            foot_point_z -= (floor - floor.min())[:, None]
+            floor = np.full(2, floor.min())
+        bent = [SEGMENT_NAMES[m.thigh] in fallback for m in LIMBS]
+        for k in range(2):
+            if bent[k] and not bent[1 - k]:
+                # A raised or bent leg's foot may point: it takes the standing foot's
+                # measures (the two feet are alike).
+                for values in (ankle_height, heel, toe_ext, foot_point_z):
+                    values[k] = values[1 - k]
         hip_centre = hips.mean(axis=0)
         pelvis_height = float(hip_centre[2] - floor.mean())
+        if any(bent):
+            # The standing height is the legs' length: an N-pose's legs hang straight (in the
+            # real takes the measured height is within 4 mm of it).
+            pelvis_height = float(np.mean(lengths["thigh"] + lengths["shank"] + ankle_height))
         if not pelvis_height > 0.3:
             raise CalibrationError(
                 f"calibration: the hip joints are {pelvis_height:.3f} m above the floor; the "
@@ -352,9 +433,7 @@ class HumanCalibration:
             toe_extent_m=toe_ext,
             foot_separation_m=float(math.hypot(*(ankles[0] - ankles[1])[:2])),
             foot_yaw_rad=foot_yaw,
-            foot_point_z_world_m=np.array(
-                [pos[s, 2] for m in LIMBS for s in (m.foot, m.toe)], dtype=float
-            ),
+            foot_point_z_world_m=foot_point_z.reshape(4),
             com_world_m=np.zeros(3),
             head_com_offset_m=head_com,
             time_s=float(good[0].time_s),
