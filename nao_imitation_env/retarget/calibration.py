@@ -82,7 +82,7 @@ _SPINE = (PELVIS, *(SEGMENT_NAMES.index(n) for n in ("L5", "L3", "T12", "T8")))
 
 
 @dataclass(frozen=True)
-class _UprightGroup:
+class _NPoseGroup:
     """Segments that fall back to the ideal N-pose together, judged by the lines from segment
     origin to segment origin (joint centres) that point along ``direction`` in an N-pose. Joint
     positions, unlike segment axes, do not depend on the suit's segment frames."""
@@ -99,17 +99,26 @@ class _UprightGroup:
         )
 
 
-#: The trunk, judged by its spine (not by the neck: a subject standing in N-pose may look down),
-#: and each leg, judged by its thigh and shank (a standing foot's ankle to ball line slopes by
-#: 20 to 35 deg in the real takes, too close to the tolerance to judge by).
-_UPRIGHT_GROUPS: tuple[_UprightGroup, ...] = (
-    _UprightGroup(
+#: Each arm, judged by its upper arm and forearm; the trunk, judged by its spine (not by the
+#: neck: a subject standing in N-pose may look down); each leg, judged by its thigh and shank (a
+#: standing foot's ankle to ball line slopes by 20 to 35 deg in the real takes, too close to the
+#: tolerance to judge by).
+_NPOSE_GROUPS: tuple[_NPoseGroup, ...] = (
+    *(
+        _NPoseGroup(
+            segments=m.arm,
+            links=((m.upper_arm, m.forearm), (m.forearm, m.hand)),
+            direction=(0.0, 0.0, -1.0),
+        )
+        for m in LIMBS
+    ),
+    _NPoseGroup(
         segments=(*_SPINE, NECK, HEAD, *(limbs.shoulder for limbs in LIMBS)),
         links=tuple(zip(_SPINE, (*_SPINE[1:], NECK), strict=True)),
         direction=(0.0, 0.0, 1.0),
     ),
     *(
-        _UprightGroup(
+        _NPoseGroup(
             segments=(m.thigh, m.shank, m.foot, m.toe),
             links=((m.thigh, m.shank), (m.shank, m.foot)),
             direction=(0.0, 0.0, -1.0),
@@ -280,23 +289,12 @@ class HumanCalibration:
                 "calibration frames must show the subject standing upright (N-pose)"
             )
 
-        # Reference orientations: measured, except arms that do not hang (not an N-pose).
+        # Reference orientations: measured, except the arms, trunk and legs not as in an N-pose
+        # (a take that starts mid-gesture, in a squat, a bend or on one leg).
         reference = ref_measured.copy()
         canonical = canonical_npose_rotations()
         fallback: list[str] = []
-        for limbs in LIMBS:
-            upper = pos[limbs.forearm] - pos[limbs.upper_arm]
-            lower = pos[limbs.hand] - pos[limbs.forearm]
-            down = -geo.UP
-            if (
-                geo.angle_between(upper, down) > npose_tolerance_rad
-                or geo.angle_between(lower, down) > npose_tolerance_rad
-            ):
-                for s in limbs.arm:
-                    reference[s] = heading @ canonical[s]
-                    fallback.append(SEGMENT_NAMES[s])
-        # Trunk and legs likewise (a take that starts in a squat, a bend or on one leg).
-        for group in _UPRIGHT_GROUPS:
+        for group in _NPOSE_GROUPS:
             if group.is_off(pos, npose_tolerance_rad):
                 for s in group.segments:
                     reference[s] = heading @ canonical[s]
@@ -397,7 +395,7 @@ class HumanCalibration:
         pelvis_height = float(hip_centre[2] - floor.mean())
         if any(bent):
             # The standing height is the legs' length: an N-pose's legs hang straight (in the
-            # real takes the measured height is within 4 mm of it).
+            # full-body real takes the measured height is within 4 mm of it).
             pelvis_height = float(np.mean(lengths["thigh"] + lengths["shank"] + ankle_height))
         if not pelvis_height > 0.3:
             raise CalibrationError(
