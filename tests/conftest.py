@@ -1,4 +1,5 @@
-"""Shared fixtures: where the real Xsens recordings are."""
+"""Shared fixtures: where the real Xsens recordings are; an episode with the robot's soles and
+joints recorded tick by tick."""
 
 from __future__ import annotations
 
@@ -10,6 +11,24 @@ import pytest
 import nao_imitation_env  # noqa: F401  (before any test module imports pinocchio: libqi first)
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+def play_recording(path: Path, take, speed: float, nao):
+    """:func:`~nao_imitation_env.evaluation.episode.run_episode` of ``take`` (named by ``path``),
+    seed 0: the record, the soles' world positions (T, 2, 3) and the joint angles (T, 24) at
+    every tick."""
+    import numpy as np
+
+    from nao_imitation_env.evaluation.episode import run_episode
+
+    soles, q_rad = [], []
+
+    def on_tick(loop):
+        soles.append(loop.truth.sole_world_m)
+        q_rad.append(loop.truth.q_rad)
+
+    record = run_episode(path, speed, seed=0, nao=nao, take=take, on_tick=on_tick)
+    return record, np.array(soles), np.array(q_rad)
 
 
 def takes_dir() -> Path:

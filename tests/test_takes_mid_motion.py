@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import play_recording
 
-from nao_imitation_env.evaluation.episode import run_episode
 from nao_imitation_env.evaluation.takes import DEMO_TAKES_DIR
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.human.segments import SEGMENT_NAMES
@@ -47,26 +47,13 @@ def nao() -> NaoModel:
     return NaoModel.load()
 
 
-def _play(path, take: Take, nao: NaoModel) -> tuple[dict, np.ndarray, np.ndarray]:
-    """The episode record, the soles' positions (T, 2, 3) and the joint angles (T, 24) at
-    every tick."""
-    soles, q_rad = [], []
-
-    def on_tick(loop):
-        soles.append(loop.truth.sole_world_m)
-        q_rad.append(loop.truth.q_rad)
-
-    record = run_episode(path, 1.0, seed=0, nao=nao, take=take, on_tick=on_tick)
-    return record, np.array(soles), np.array(q_rad)
-
-
 @pytest.mark.parametrize(("name", "start", "off_upright"), CASES)
 def test_a_take_that_starts_mid_motion_is_imitated_standing(nao, name, start, off_upright):
     path = DEMO_TAKES_DIR / f"{name}.mvnx"
     take = read_mvnx(path)
     cut = excerpt(take, start(take))
     assert cut.times[0] > take.times[0] + 1.0
-    record, soles, q_rad = _play(path, cut, nao)
+    record, soles, q_rad = play_recording(path, cut, 1.0, nao)
 
     assert not record["fell"], record["fall_reason"]
     assert record["limit_violations"] == 0
@@ -84,5 +71,5 @@ def test_a_take_that_starts_mid_motion_is_imitated_standing(nao, name, start, of
     if off_upright:
         # The take ends in its N-pose; so does the robot, as when it plays the whole take (a
         # trunk or leg calibrated bent would read the upright one as bent the other way).
-        _, _, q_whole_rad = _play(path, take, nao)
+        _, _, q_whole_rad = play_recording(path, take, 1.0, nao)
         assert np.degrees(np.abs(q_rad[-1] - q_whole_rad[-1])).mean() < 2.0

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import play_recording
 
-from nao_imitation_env.evaluation.episode import run_episode
 from nao_imitation_env.human import rotations
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.human.take import Take
@@ -68,27 +68,17 @@ def turning_and_walking(take: Take, yaw_rad: float, walk_m: np.ndarray) -> Take:
     )
 
 
-def _episode(take: Take, path: Path, speed: float, nao: NaoModel) -> tuple[dict, np.ndarray]:
-    """The episode record and the soles' positions (T, 2, 3) at every tick, world."""
-    soles = []
-    record = run_episode(
-        path, speed, seed=0, nao=nao, take=take,
-        on_tick=lambda loop: soles.append(loop.truth.sole_world_m),
-    )  # fmt: skip
-    return record, np.array(soles)
-
-
 @pytest.mark.parametrize(("name", "speed"), [("left_arm_up", 1.0), ("bending_down", 2.0)])
 def test_a_performer_turning_half_round_and_walking_changes_nothing_the_robot_does(
     real_takes_dir: Path, nao, name: str, speed: float
 ):
     path = real_takes_dir / f"{name}.mvnx"
     take = read_mvnx(path)
-    plain, plain_soles = _episode(without_derivatives(take), path, speed, nao)
+    plain, plain_soles, _ = play_recording(path, without_derivatives(take), speed, nao)
     moved = turning_and_walking(take, np.pi, np.array([0.8, -0.5]))
     # The performer really turned and walked: the last frame's pelvis is far from the first's.
     assert np.linalg.norm(moved.positions[-1, 0, :2] - take.positions[-1, 0, :2]) > 0.5
-    record, soles = _episode(moved, path, speed, nao)
+    record, soles, _ = play_recording(path, moved, speed, nao)
 
     assert not record["fell"] and record["limit_violations"] == 0
     # The feet stayed put: no sole moved more than 5 mm over the episode.
