@@ -2,16 +2,19 @@
 
 Run from the project root::
 
-    python benchmarks/env_stages.py [--world nominal|robot] [--steps N] [--seed S]
+    python benchmarks/env_stages.py [--world nominal|robot ...] [--steps N] [--seed S]
 
-The environment is stepped with the zero action for ``--steps`` steps from ``reset(seed=S)``
-(resetting at the end of an episode; the resets are left out). Each stage below is a method or
-function wrapped by a timer of this thread's CPU time (``time.thread_time``). A stage's *self*
-time is its own time less that of the stages called inside it, so the self times add up to the
-whole step; its *total* time includes them. Printed: per stage, in the order of first calls and
-indented under the stage that calls it, the mean self and total CPU ms per step and the self
-share of the step; last the step's CPU time with and without the timers (the timers' own cost
-is in the difference: a few microseconds per wrapped call).
+Each world named (default: nominal) gets its own environment, stepped with the zero action for
+``--steps`` steps from ``reset(seed=S)`` (resetting at the end of an episode; the resets are
+left out). With several worlds the environments are stepped in turn, ``--block`` steps at a
+time, so that a drift of the machine's speed (up to 2x within minutes on a shared machine)
+falls on all of them alike. Each stage below is a method or function wrapped by a timer of this
+thread's CPU time (``time.thread_time``). A stage's *self* time is its own time less that of
+the stages called inside it, so the self times add up to the whole step; its *total* time
+includes them. Printed per world: per stage, in the order of first calls and indented under
+the stage that calls it, the mean self and total CPU ms per step and the self share of the
+step; last the step's CPU time with and without the timers (the timers' own cost is in the
+difference: a few microseconds per wrapped call).
 """
 
 from __future__ import annotations
@@ -70,14 +73,19 @@ STAGES = (
 
 
 class StageTimer:
-    """Wraps each stage; keeps per label the CPU seconds in total and less its inner stages."""
+    """Wraps each stage; keeps per label the CPU seconds in total and less its inner stages,
+    in the books of the world :meth:`select` chose."""
 
     def __init__(self) -> None:
-        self.total_s: dict[str, float] = defaultdict(float)
-        self.self_s: dict[str, float] = defaultdict(float)
-        self.depth: dict[str, int] = {}  # nesting at the first call, in call order
+        self.books: dict[str, tuple[dict[str, float], dict[str, float], dict[str, int]]] = {}
+        self.select("")
         self._inner_s = [0.0]  # per open stage: CPU seconds of the stages inside it
         self._originals: list[tuple[object, str, object]] = []
+
+    def select(self, world: str) -> None:
+        """Book the stages' times to ``world`` from now on."""
+        book = self.books.setdefault(world, (defaultdict(float), defaultdict(float), {}))
+        self.total_s, self.self_s, self.depth = book
 
     def wrap(self, owner: object, name: str, label: str) -> None:
         if not hasattr(owner, name):
@@ -105,70 +113,85 @@ class StageTimer:
             setattr(owner, name, original)
         self._originals.clear()
 
-    def clear(self) -> None:
-        self.total_s.clear()
-        self.self_s.clear()
-        self.depth.clear()
 
-    def snapshot(self) -> tuple[dict[str, float], dict[str, float]]:
-        return dict(self.total_s), dict(self.self_s)
+class WorldRun:
+    """One world's environment, stepped on a block at a time (zero action); resets are left
+    out of its CPU time and of the stage times."""
 
-    def restore(self, snap: tuple[dict[str, float], dict[str, float]]) -> None:
-        self.total_s, self.self_s = defaultdict(float, snap[0]), defaultdict(float, snap[1])
+    def __init__(self, world: str, seed: int) -> None:
+        self.world = world
+        self.env = gym.make("NaoImitation-v0", world=world)
+        self.env.reset(seed=seed)
+        self.cpu_s = 0.0
+        self.steps = 0
 
-
-def cpu_per_step(env: gym.Env, steps: int, seed: int, timer: StageTimer | None) -> float:
-    """Mean CPU seconds per step, resets left out (and taken out of the stage times)."""
-    env.reset(seed=seed)
-    if timer is not None:
-        timer.clear()
-    action = np.zeros(2, dtype=np.float32)
-    spent = 0.0
-    for _ in range(steps):
-        t0 = time.thread_time()
-        _, _, terminated, truncated, _ = env.step(action)
-        spent += time.thread_time() - t0
-        if terminated or truncated:
-            snap = timer.snapshot() if timer is not None else None
-            env.reset()
+    def run(self, steps: int, timer: StageTimer | None) -> None:
+        action = np.zeros(2, dtype=np.float32)
+        for _ in range(steps):
             if timer is not None:
-                timer.restore(snap)
-    return spent / steps
+                timer.select(self.world)
+            t0 = time.thread_time()
+            _, _, terminated, truncated, _ = self.env.step(action)
+            self.cpu_s += time.thread_time() - t0
+            self.steps += 1
+            if terminated or truncated:
+                if timer is not None:
+                    timer.select("")  # the reset's stages go to no world
+                self.env.reset()
+
+
+def run_in_turn(runs: list[WorldRun], steps: int, block: int, timer: StageTimer | None) -> None:
+    """``steps`` steps of each run, ``block`` at a time, one run after the other."""
+    for done in range(0, steps, block):
+        for run in runs:
+            run.run(min(block, steps - done), timer)
+
+
+def print_stages(
+    world: str, timer: StageTimer, steps: int, seed: int, plain: WorldRun, timed: WorldRun
+) -> None:
+    total_s, self_s, depth = timer.books[world]
+    step_s = total_s["env.step"]
+    print(f"{steps} zero-action steps, {world} world, seed {seed}; CPU ms per step")
+    print(f"{'stage':<48} {'self':>7} {'total':>7} {'self share':>10}")
+    for label in depth:
+        name = "  " * depth[label] + label
+        print(
+            f"{name:<48} {self_s[label] / steps * 1e3:7.3f} "
+            f"{total_s[label] / steps * 1e3:7.3f} "
+            f"{self_s[label] / step_s:10.1%}"
+        )
+    print(
+        f"CPU per step: {plain.cpu_s / plain.steps * 1e3:.3f} ms without the timers, "
+        f"{timed.cpu_s / timed.steps * 1e3:.3f} ms with them"
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--world", choices=("nominal", "robot"), default="nominal")
+    parser.add_argument("--world", choices=("nominal", "robot"), nargs="+", default=["nominal"])
     parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--block", type=int, default=100, help="steps of one world at a time")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
-    env = gym.make("NaoImitation-v0", world=args.world)
+    worlds = list(dict.fromkeys(args.world))
+    plain = [WorldRun(w, args.seed) for w in worlds]
+    run_in_turn(plain, args.steps, args.block, None)
+    timed = [WorldRun(w, args.seed) for w in worlds]
+    timer = StageTimer()
+    for owner, name, label in STAGES:
+        timer.wrap(owner, name, label)
     try:
-        plain_s = cpu_per_step(env, args.steps, args.seed, None)
-        timer = StageTimer()
-        for owner, name, label in STAGES:
-            timer.wrap(owner, name, label)
-        try:
-            timed_s = cpu_per_step(env, args.steps, args.seed, timer)
-        finally:
-            timer.unwrap()
+        run_in_turn(timed, args.steps, args.block, timer)
     finally:
-        env.close()
-
-    step_s = timer.total_s["env.step"]
-    print(f"{args.steps} zero-action steps, {args.world} world, seed {args.seed}; CPU ms per step")
-    print(f"{'stage':<48} {'self':>7} {'total':>7} {'self share':>10}")
-    for label in timer.depth:
-        name = "  " * timer.depth[label] + label
-        print(
-            f"{name:<48} {timer.self_s[label] / args.steps * 1e3:7.3f} "
-            f"{timer.total_s[label] / args.steps * 1e3:7.3f} "
-            f"{timer.self_s[label] / step_s:10.1%}"
-        )
-    print(
-        f"CPU per step: {plain_s * 1e3:.3f} ms without the timers, {timed_s * 1e3:.3f} ms with them"
-    )
+        timer.unwrap()
+        for run in plain + timed:
+            run.env.close()
+    for k, world in enumerate(worlds):
+        if k:
+            print()
+        print_stages(world, timer, args.steps, args.seed, plain[k], timed[k])
 
 
 if __name__ == "__main__":
