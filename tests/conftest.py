@@ -1,5 +1,5 @@
 """Shared fixtures: where the real Xsens recordings are; an episode with the robot's soles and
-joints recorded tick by tick."""
+joints recorded tick by tick; a take without its derivatives."""
 
 from __future__ import annotations
 
@@ -11,6 +11,24 @@ import pytest
 import nao_imitation_env  # noqa: F401  (before any test module imports pinocchio: libqi first)
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+#: The per-frame derivatives of a take, which a transformed copy drops (they would not match).
+DERIVATIVES = (
+    "velocities",
+    "accelerations",
+    "angular_velocities",
+    "angular_accelerations",
+    "com_velocity",
+    "com_acceleration",
+)
+
+
+def without_derivatives(take):
+    """``take`` without its :data:`DERIVATIVES` (None)."""
+    import dataclasses
+
+    return dataclasses.replace(take, **dict.fromkeys(DERIVATIVES))
 
 
 def play_recording(path: Path, take, speed: float, nao):

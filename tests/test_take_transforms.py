@@ -1,5 +1,6 @@
 """Mirrored copies of takes for held-out evaluation: written as MVNX, read back the same, and
-mirroring twice gives the take back. Excerpts: the take from a later time on, as recorded."""
+mirroring twice gives the take back. Excerpts: the take from a later time on, as recorded.
+Resized copies: every length scaled, every angle kept."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 from conftest import PROJECT_ROOT
 
 from nao_imitation_env.human.mvnx import read_mvnx
-from nao_imitation_env.human.transforms import excerpt, mirrored
+from nao_imitation_env.human.transforms import excerpt, mirrored, resized
 
 KICK = PROJECT_ROOT / "mocap" / "demo" / "kick.mvnx"
 
@@ -49,3 +50,25 @@ def test_an_excerpt_is_the_take_from_its_start_on_as_recorded():
     np.testing.assert_array_equal(take.times[:first], read_mvnx(KICK).times[:first])  # intact
     with pytest.raises(ValueError, match="after the take's last frame"):
         excerpt(take, take.times[-1] + 0.1)
+
+
+def test_a_resized_take_scales_every_length_and_keeps_every_angle():
+    take = read_mvnx(KICK)
+    big = resized(take, 1.25)
+    assert big.positions[0, :, 2].max() == pytest.approx(1.25 * take.positions[0, :, 2].max())
+    for name in ("positions", "com", "velocities", "accelerations"):
+        if getattr(take, name) is not None:
+            np.testing.assert_allclose(getattr(big, name), 1.25 * getattr(take, name), err_msg=name)
+    for pose in take.calibration:
+        np.testing.assert_allclose(
+            big.calibration[pose].positions, 1.25 * take.calibration[pose].positions
+        )
+    for segment, labels in take.points.items():
+        for label, offset in labels.items():
+            np.testing.assert_allclose(big.points[segment][label], 1.25 * np.asarray(offset))
+    for name in ("orientations", "joint_angles", "angular_velocities", "foot_contacts", "times"):
+        if getattr(take, name) is not None:
+            np.testing.assert_array_equal(getattr(big, name), getattr(take, name), name)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="factor must be"):
+            resized(take, bad)

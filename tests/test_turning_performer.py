@@ -17,30 +17,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import play_recording
+from conftest import play_recording, without_derivatives
 
 from nao_imitation_env.human import rotations
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.human.take import Take
 from nao_imitation_env.robot.model import NaoModel
 
-_DERIVATIVES = (
-    "velocities",
-    "accelerations",
-    "angular_velocities",
-    "angular_accelerations",
-    "com_velocity",
-    "com_acceleration",
-)
-
 
 @pytest.fixture(scope="module")
 def nao() -> NaoModel:
     return NaoModel.load()
-
-
-def without_derivatives(take: Take) -> Take:
-    return dataclasses.replace(take, **dict.fromkeys(_DERIVATIVES))
 
 
 def turning_and_walking(take: Take, yaw_rad: float, walk_m: np.ndarray) -> Take:

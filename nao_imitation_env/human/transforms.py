@@ -1,12 +1,14 @@
-"""Copies of a take as if recorded elsewhere: turned and moved, or mirrored left to right.
+"""Copies of a take as if recorded elsewhere: turned and moved, mirrored left to right, or by
+a performer of another size.
 
 For held-out evaluation (the same gestures, another heading or the other side) and for the
-symmetry tests: the pipeline must give the same, or the mirrored, robot motion.
+symmetry and invariance tests: the pipeline must give the same, or the mirrored, robot motion.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -88,6 +90,34 @@ def mirrored(take: Take) -> Take:
         **_map_optional(take, ("velocities", "accelerations"), per_segment(flip_y)),
         **_map_optional(take, _AXIAL_FIELDS, per_segment(flip_xz)),
         **_map_optional(take, ("com_velocity", "com_acceleration"), lambda a: a * flip_y),
+    )
+
+
+def resized(take: Take, factor: float) -> Take:
+    """``take`` as performed by a person ``factor`` times as large, moving alike.
+
+    Every length is scaled about the world origin: positions, the CoM, the calibration poses'
+    positions and the segment points by ``factor``, and so are linear velocities and
+    accelerations (the same motion in the same time). Orientations, joint angles, angular rates
+    and foot contacts are unchanged.
+    """
+    if not (math.isfinite(factor) and factor > 0.0):
+        raise ValueError(f"resized: factor must be a finite number > 0, got {factor}")
+    calibration = {
+        name: dataclasses.replace(pose, positions=pose.positions * factor)
+        for name, pose in take.calibration.items()
+    }
+    points = {
+        segment: {label: np.asarray(offset) * factor for label, offset in labels.items()}
+        for segment, labels in take.points.items()
+    }
+    lengths = ("com", *_VECTOR_FIELDS)
+    return dataclasses.replace(
+        take,
+        positions=take.positions * factor,
+        calibration=calibration,
+        points=points,
+        **_map_optional(take, lengths, lambda a: a * factor),
     )
 
 
