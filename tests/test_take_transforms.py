@@ -1,6 +1,6 @@
 """Mirrored copies of takes for held-out evaluation: written as MVNX, read back the same, and
 mirroring twice gives the take back. Excerpts: the take from a later time on, as recorded.
-Resized copies: every length scaled, every angle kept."""
+Resized copies: every length scaled, every angle kept. Repeated takes: one longer session."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from conftest import PROJECT_ROOT
 
 from nao_imitation_env.human.mvnx import read_mvnx
-from nao_imitation_env.human.transforms import excerpt, mirrored, resized
+from nao_imitation_env.human.transforms import excerpt, mirrored, repeated, resized
 
 KICK = PROJECT_ROOT / "mocap" / "demo" / "kick.mvnx"
 
@@ -72,3 +72,20 @@ def test_a_resized_take_scales_every_length_and_keeps_every_angle():
     for bad in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="factor must be"):
             resized(take, bad)
+
+
+def test_a_repeated_take_plays_its_frames_again_one_frame_period_after_its_end():
+    take = read_mvnx(KICK)
+    twice = repeated(take, 3)
+    n = take.num_frames
+    assert twice.num_frames == 3 * n
+    period_s = 1.0 / take.frame_rate
+    assert twice.times[n] == pytest.approx(take.times[-1] + period_s)
+    assert np.all(np.diff(twice.times) > 0.0)
+    np.testing.assert_array_equal(twice.frame_indices, np.arange(3 * n))
+    for name in ("positions", "orientations", "joint_angles", "com", "foot_contacts"):
+        np.testing.assert_array_equal(getattr(twice, name)[2 * n :], getattr(take, name), name)
+    assert twice.duration_s == pytest.approx(3 * take.duration_s + 2 * period_s)
+    assert repeated(take, 1).num_frames == n
+    with pytest.raises(ValueError, match="at least 1"):
+        repeated(take, 0)
