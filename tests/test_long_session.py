@@ -6,7 +6,7 @@ state) must not carry the robot away or wear its tracking down. Checked in MuJoC
 played eight times in a row (:func:`~nao_imitation_env.human.transforms.repeated`, 59 s of
 arm raises): no fall, the soles within 1 cm of where they started, and the hands following in
 the last repetition nearly as well as in the first. Nearly: MuJoCo's friction has no static
-regime, so while the arms move the soles creep (about 5 mm in this minute; 0.5 mm standing
+regime, so while the arms move the soles creep (about 5 mm in this minute; 0.6 mm at most standing
 still), and the whole robot with them, away from the targets (README, "Status and known
 limits").
 """

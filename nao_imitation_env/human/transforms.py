@@ -121,24 +121,24 @@ def resized(take: Take, factor: float) -> Take:
     )
 
 
-def repeated(take: Take, times: int) -> Take:
-    """``take`` played ``times`` times in a row, as one longer session.
+def repeated(take: Take, count: int) -> Take:
+    """``take`` played ``count`` times in a row, as one longer session.
 
     Each copy follows the last one frame period after its last frame (the frame period is
     ``1 / frame_rate``); every per-frame array is repeated and the frame indices count on.
     A take that ends in the pose it starts in (most do: the N-pose) repeats smoothly.
     """
-    if times < 1:
-        raise ValueError(f"repeated: times must be at least 1, got {times}")
+    if count < 1:
+        raise ValueError(f"repeated: count must be at least 1, got {count}")
     span_s = float(take.times[-1] - take.times[0]) + 1.0 / take.frame_rate
     per_frame = {
-        f.name: np.concatenate([getattr(take, f.name)] * times)
+        f.name: np.concatenate([getattr(take, f.name)] * count)
         for f in dataclasses.fields(take)
         if isinstance(getattr(take, f.name), np.ndarray)
         and getattr(take, f.name).shape[:1] == (take.num_frames,)
     }
-    per_frame["times"] = np.concatenate([take.times + k * span_s for k in range(times)])
-    per_frame["frame_indices"] = np.arange(take.num_frames * times)
+    per_frame["times"] = np.concatenate([take.times + k * span_s for k in range(count)])
+    per_frame["frame_indices"] = np.arange(take.num_frames * count)
     return dataclasses.replace(take, **per_frame)
 
 
