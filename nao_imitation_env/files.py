@@ -1,7 +1,8 @@
-"""Writing output files so that a reader never sees half of one."""
+"""Writing output files so that a reader never sees half of one; naming input files by content."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import secrets
 from pathlib import Path
@@ -31,3 +32,15 @@ def write_text_atomically(path: str | os.PathLike, text: str) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def sha256_of_files(*paths: str | os.PathLike) -> str:
+    """Hex SHA-256 of the files' contents in order, each preceded by its length (so that no
+    two different splits of the same bytes hash alike). Raises OSError for an unreadable one."""
+    digest = hashlib.sha256()
+    for path in paths:
+        with open(path, "rb") as handle:
+            digest.update(os.fstat(handle.fileno()).st_size.to_bytes(8, "little"))
+            while chunk := handle.read(1 << 20):
+                digest.update(chunk)
+    return digest.hexdigest()

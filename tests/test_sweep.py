@@ -170,6 +170,56 @@ def test_a_torn_last_line_is_dropped_on_resume(meri, tmp_path):
         Journal(out, resume=True)
 
 
+def test_resume_knows_a_take_by_its_contents_not_its_path(meri, tmp_path):
+    out = tmp_path / "out"
+    take = tmp_path / "takes" / "meri.mvnx"
+    take.parent.mkdir()
+    take.write_bytes(meri.read_bytes())
+    first = evaluate(take, "--speeds", "1,2", "--no-plots", "--out", out)
+    assert first.returncode == 0, first.stderr
+    lines = journal_lines(out)
+    assert len(lines) == 2
+
+    # The same file named another way (relative to the working folder, through "..").
+    other = os.path.relpath(tmp_path / "takes" / ".." / "takes" / "meri.mvnx", PROJECT_ROOT)
+    again = evaluate(other, "--speeds", "1,2", "--no-plots", "--out", out, "--resume")
+    assert again.returncode == 0, again.stderr
+    assert "resumed: 2 episodes" in again.stdout
+    assert journal_lines(out) == lines
+    assert [e["take_file"] for e in load_report(out / "report.json")["episodes"]] == [str(take)] * 2
+
+    # The file rewritten in place (exported again): its episodes run again, on the new file.
+    take.write_bytes(meri.read_bytes() + b"\n")
+    rewritten = evaluate(take, "--speeds", "1,2", "--no-plots", "--out", out, "--resume")
+    assert rewritten.returncode == 0, rewritten.stderr
+    assert "resumed" not in rewritten.stdout
+    now = [json.loads(line) for line in journal_lines(out)]
+    assert len(now) == 4 and len({row["take_sha256"] for row in now}) == 2
+    report = load_report(out / "report.json")["episodes"]
+    assert [e["take_sha256"] for e in report] == [now[2]["take_sha256"]] * 2
+
+
+def test_a_policy_is_known_by_its_contents(tmp_path):
+    take = str(DEMO / "kick.mvnx")
+    policy = tmp_path / "policy.npz"
+    policy.write_bytes((PROJECT_ROOT / "policies" / "ppo_lean_x" / "policy.npz").read_bytes())
+    job = EpisodeJob(take, 2.0, 0, policy=str(policy))
+    assert job.policy_sha256 and job.take_sha256
+    assert EpisodeJob(take, 2.0, 0).policy_sha256 is None
+    # The folder holding it, or the file by another path: the same episode.
+    for same in (str(tmp_path), str(tmp_path / "." / "policy.npz")):
+        assert episode_key(EpisodeJob(take, 2.0, 0, policy=same).identity()) == episode_key(
+            job.identity()
+        )
+    # Trained again into the same file: another episode.
+    policy.write_bytes(policy.read_bytes() + b"\0")
+    for same_file in (str(policy), str(tmp_path)):
+        assert EpisodeJob(take, 2.0, 0, policy=same_file).policy_sha256 != job.policy_sha256
+    # Unreadable: no digest to match (the episode becomes an error row).
+    assert EpisodeJob(take, 2.0, 0, policy=str(tmp_path / "missing.npz")).policy_sha256 == ""
+    assert EpisodeJob(str(tmp_path / "missing.mvnx"), 2.0, 0).take_sha256 == ""
+
+
 def test_an_unreadable_take_is_an_error_row_and_the_others_run(meri, truncated, tmp_path):
     out = tmp_path / "out"
     missing_frames = tmp_path / "empty.mvnx"

@@ -6,23 +6,36 @@ episode raises, the identity with ``error``, one line that names the file, what 
 where. Backends call it on their workers, so a row is the same whichever backend ran it.
 
 A row's key (:func:`episode_key`) is ``KEY_FIELDS``, each read with its ``KEY_DEFAULTS`` value
-where a record has no such field.
+where a record has no such field. It names the take and the policy by their contents, not by
+their paths: the same file reached by another path is the same episode, and a take or policy
+rewritten in place (a policy trained again) is a new one.
 """
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.evaluation.episode import EpisodeConfig, run_episode
+from nao_imitation_env.files import sha256_of_files
 from nao_imitation_env.human.mvnx import take_name
+from nao_imitation_env.policy.runner import policy_sha256
 
 #: What makes two rows the same episode (resume skips a job whose key is in the journal).
-KEY_FIELDS: tuple[str, ...] = ("take_file", "speed", "seed", "world", "policy", "control_rate_hz")
+KEY_FIELDS: tuple[str, ...] = (
+    "take",
+    "take_sha256",
+    "speed",
+    "seed",
+    "world",
+    "policy_sha256",
+    "control_rate_hz",
+)
 #: Values of key fields a record may lack (written before the field existed).
 KEY_DEFAULTS: dict[str, Any] = {"world": "nominal"}
 #: Longest ``error`` text kept (a message quoting a whole file stays readable).
@@ -41,6 +54,10 @@ class EpisodeJob:
         policy: "none" or the path of a residual policy file.
         config: the simulation settings.
         plot: whether to render the episode's CoM/CoP plot.
+        take_sha256: the take file's SHA-256, read when the job is made ("" if the file
+            cannot be read: the episode then errors).
+        policy_sha256: the policy's (:func:`~nao_imitation_env.policy.runner.policy_sha256`),
+            None for no policy, "" if it cannot be read.
     """
 
     take_file: str
@@ -49,6 +66,12 @@ class EpisodeJob:
     policy: str = "none"
     config: EpisodeConfig = EpisodeConfig()
     plot: bool = False
+    take_sha256: str = field(init=False)
+    policy_sha256: str | None = field(init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "take_sha256", _take_sha256(self.take_file))
+        object.__setattr__(self, "policy_sha256", _policy_sha256(self.policy))
 
     @property
     def take(self) -> str:
@@ -72,12 +95,42 @@ class EpisodeJob:
             "seed": int(self.seed),
             "policy": self.policy,
             "take_file": self.take_file,
+            "take_sha256": self.take_sha256,
+            "policy_sha256": self.policy_sha256,
             "world": self.world,
             "control_rate_hz": self.config.control_rate_hz,
         }
 
     def describe(self) -> str:
         return f"{self.take_file} at {self.speed:g}x seed {self.seed}"
+
+
+def _take_sha256(path: str) -> str:
+    """The take file's SHA-256, "" if it cannot be read; read again only when the file's
+    inode, size or modification time change (a sweep makes many jobs of one take)."""
+    try:
+        stat = os.stat(path)
+    except OSError:
+        return ""
+    return _cached_sha256(path, (stat.st_ino, stat.st_size, stat.st_mtime_ns))
+
+
+@functools.lru_cache(maxsize=1024)
+def _cached_sha256(path: str, version: tuple) -> str:
+    try:
+        return sha256_of_files(path)
+    except OSError:
+        return ""
+
+
+def _policy_sha256(path: str) -> str | None:
+    """None for no policy; else :func:`policy_sha256`, "" if it cannot be read."""
+    if path == "none":
+        return None
+    try:
+        return policy_sha256(path)
+    except OSError:
+        return ""
 
 
 def episode_key(row: dict[str, Any]) -> tuple:

@@ -18,9 +18,10 @@ from typing import Any
 import numpy as np
 
 from nao_imitation_env.control.state import RobotState
+from nao_imitation_env.files import sha256_of_files
 from nao_imitation_env.policy.errors import PolicyError
 from nao_imitation_env.policy.mlp import POLICY_NPZ, MlpPolicy
-from nao_imitation_env.policy.normalization import ObsNormalization
+from nao_imitation_env.policy.normalization import OBS_NORMALIZATION_NPZ, ObsNormalization
 from nao_imitation_env.policy.observation import Observer, residual_from_action
 
 #: SB3 algorithms tried, in order, to load a policy file (the file does not name its class).
@@ -93,6 +94,14 @@ def policy_file(path: str | os.PathLike) -> Path:
     return path
 
 
+def policy_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of what a policy path's actions come from: its :func:`policy_file`, and
+    beside an SB3 .zip its observation normalisation if there is one. Raises OSError."""
+    file = policy_file(path)
+    norm = file.with_name(OBS_NORMALIZATION_NPZ)
+    return sha256_of_files(file, *([norm] if file.suffix == ".zip" and norm.is_file() else []))
+
+
 def _is_npz(data: bytes) -> bool:
     """A policy.npz holds only ``.npy`` members; an SB3 .zip holds ``data`` and ``.pth`` ones."""
     try:
@@ -135,5 +144,6 @@ __all__ = [
     "load_runner",
     "load_sb3",
     "policy_file",
+    "policy_sha256",
     "residual_from_action",
 ]
