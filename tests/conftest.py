@@ -77,3 +77,22 @@ def standin():
 
     with StandinProcess() as process:
         yield process
+
+
+@pytest.fixture(scope="module")
+def standin_client(standin):
+    """A second libqi client of the module's stand-in (the person watching the robot)."""
+    import qi
+
+    client = qi.Session()
+    client.connect(standin.url)
+    yield client
+    client.close()
+
+
+@pytest.fixture()
+def standin_robot(standin_client):
+    """(ALMotion, ALMemory, StandIn) of the stand-in, freshly reset."""
+    standin = standin_client.service("StandIn")
+    standin.reset()
+    return standin_client.service("ALMotion"), standin_client.service("ALMemory"), standin

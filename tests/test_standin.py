@@ -29,22 +29,6 @@ HEAD_YAW_CMD = keys.joint_key("HeadYaw", keys.POSITION_ACTUATOR)
 HEAD_YAW_POS = keys.joint_key("HeadYaw", keys.POSITION_SENSOR)
 
 
-@pytest.fixture(scope="module")
-def session(standin):
-    client = qi.Session()
-    client.connect(standin.url)
-    yield client
-    client.close()
-
-
-@pytest.fixture()
-def robot(session):
-    """(ALMotion, ALMemory, StandIn) of a freshly reset stand-in."""
-    standin = session.service("StandIn")
-    standin.reset()
-    return session.service("ALMotion"), session.service("ALMemory"), standin
-
-
 def wait_for(predicate, timeout_s: float = 5.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -54,8 +38,8 @@ def wait_for(predicate, timeout_s: float = 5.0) -> bool:
     return False
 
 
-def test_set_angles_moves_at_fraction_of_max_speed_in_robot_time(robot):
-    motion, memory, _ = robot
+def test_set_angles_moves_at_fraction_of_max_speed_in_robot_time(standin_robot):
+    motion, memory, _ = standin_robot
     motion.setAngles("HeadYaw", 1.0, 0.2)
     time.sleep(0.1)
     a0, t0 = memory.getListData([HEAD_YAW_CMD, keys.DCM_TIME_KEY])
@@ -70,14 +54,14 @@ def test_set_angles_moves_at_fraction_of_max_speed_in_robot_time(robot):
     assert wait_for(lambda: abs(memory.getData(HEAD_YAW_POS)) < 0.02, 2.0)
 
 
-def test_targets_outside_the_range_are_clipped(robot):
-    motion, _, _ = robot
+def test_targets_outside_the_range_are_clipped(standin_robot):
+    motion, _, _ = standin_robot
     motion.setAngles("HeadPitch", 3.0, 1.0)
     assert wait_for(lambda: motion.getAngles("HeadPitch", False)[0] == pytest.approx(0.514872))
 
 
-def test_hip_yaw_pitch_is_one_motor_and_the_left_one_wins(robot):
-    motion, _, _ = robot
+def test_hip_yaw_pitch_is_one_motor_and_the_left_one_wins(standin_robot):
+    motion, _, _ = standin_robot
     motion.setAngles(["RHipYawPitch", "LHipYawPitch"], [-0.2, -0.1], 0.5)
     time.sleep(0.4)
     left, right = motion.getAngles(["LHipYawPitch", "RHipYawPitch"], False)
@@ -87,8 +71,8 @@ def test_hip_yaw_pitch_is_one_motor_and_the_left_one_wins(robot):
     assert motion.getAngles(["LHipYawPitch"], False)[0] == pytest.approx(-0.05)
 
 
-def test_chains_name_their_joints(robot):
-    motion, _, _ = robot
+def test_chains_name_their_joints(standin_robot):
+    motion, _, _ = standin_robot
     assert motion.getJointNames("LArm") == list(JOINT_NAMES[2:7])
     assert len(motion.getAngles("Body", True)) == 24
     motion.setStiffnesses("Head", 0.5)
@@ -112,16 +96,18 @@ def test_chains_name_their_joints(robot):
         ([], [], 0.5, "names"),
     ],
 )
-def test_invalid_set_angles_is_refused_and_changes_nothing(robot, names, angles, fraction, message):
-    motion, memory, _ = robot
+def test_invalid_set_angles_is_refused_and_changes_nothing(
+    standin_robot, names, angles, fraction, message
+):
+    motion, memory, _ = standin_robot
     with pytest.raises(RuntimeError, match=message):
         motion.setAngles(names, angles, fraction)
     time.sleep(0.05)
     assert memory.getData(HEAD_YAW_CMD) == pytest.approx(0.0, abs=1e-9)
 
 
-def test_numpy_values_are_rejected(robot):
-    motion, memory, _ = robot
+def test_numpy_values_are_rejected(standin_robot):
+    motion, memory, _ = standin_robot
     for angles in (np.array([0.5]), [np.float64(0.5)]):
         with pytest.raises(RuntimeError):
             motion.setAngles(["HeadYaw"], angles, 0.5)
@@ -138,8 +124,8 @@ def _all_sensor_keys() -> list[str]:
     return out
 
 
-def test_get_list_data_answers_the_real_keys_with_standing_values(robot):
-    _, memory, _ = robot
+def test_get_list_data_answers_the_real_keys_with_standing_values(standin_robot):
+    _, memory, _ = standin_robot
     names = _all_sensor_keys()
     values = dict(zip(names, memory.getListData(names), strict=True))
     acc = [values[k] for k in keys.ACCEL_KEYS]
@@ -159,16 +145,16 @@ def test_get_list_data_answers_the_real_keys_with_standing_values(robot):
     assert memory.getData(keys.DCM_TIME_KEY) - t0 >= 100  # ms: the device loop runs
 
 
-def test_an_unknown_key_is_an_error_naming_it(robot):
-    _, memory, _ = robot
+def test_an_unknown_key_is_an_error_naming_it(standin_robot):
+    _, memory, _ = standin_robot
     with pytest.raises(RuntimeError, match="Device/SubDeviceList/Nose"):
         memory.getData("Device/SubDeviceList/Nose/Sensor/Value")
     with pytest.raises(RuntimeError, match="NoSuchKey"):
         memory.getListData([keys.BATTERY_CHARGE_KEY, "NoSuchKey"])
 
 
-def test_stiffness_zero_is_limp_and_the_fall_manager_reports_the_fall(robot):
-    motion, memory, standin = robot
+def test_stiffness_zero_is_limp_and_the_fall_manager_reports_the_fall(standin_robot):
+    motion, memory, standin = standin_robot
     motion.setStiffnesses("Body", 0.0)
     motion.setAngles("HeadYaw", 1.0, 1.0)  # a limp joint does not follow
     assert wait_for(lambda: memory.getData(keys.FALLING_KEY), 3.0)
@@ -179,15 +165,15 @@ def test_stiffness_zero_is_limp_and_the_fall_manager_reports_the_fall(robot):
     assert motion.getStiffnesses("Body") == [0.0] * 24
 
 
-def test_a_push_makes_a_stiff_robot_fall_and_the_fall_manager_cuts_stiffness(robot):
-    motion, memory, standin = robot
+def test_a_push_makes_a_stiff_robot_fall_and_the_fall_manager_cuts_stiffness(standin_robot):
+    motion, memory, standin = standin_robot
     standin.push(25.0, 0.0, 0.0, 0.3)
     assert wait_for(lambda: memory.getData(keys.FALLING_KEY), 3.0)
     assert motion.getStiffnesses("Body") == [0.0] * 24
 
 
-def test_rest_crouches_limp_without_a_fall_and_wake_up_stands_again(robot):
-    motion, memory, standin = robot
+def test_rest_crouches_limp_without_a_fall_and_wake_up_stands_again(standin_robot):
+    motion, memory, standin = standin_robot
     assert motion.robotIsWakeUp()
     motion.rest()
     assert not motion.robotIsWakeUp()
@@ -201,8 +187,8 @@ def test_rest_crouches_limp_without_a_fall_and_wake_up_stands_again(robot):
     assert standin.torsoHeight() == pytest.approx(0.33, abs=0.01)
 
 
-def test_temperature_status_caps_stiffness(robot):
-    motion, memory, standin = robot
+def test_temperature_status_caps_stiffness(standin_robot):
+    motion, memory, standin = standin_robot
     standin.setTemperatureStatus("LKneePitch", 2)
     assert motion.getStiffnesses(["LKneePitch"]) == [pytest.approx(0.7)]
     standin.setTemperatureStatus("RHipYawPitch", 3)  # the shared motor: both joints

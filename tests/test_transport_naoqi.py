@@ -13,7 +13,6 @@ import time
 
 import numpy as np
 import pytest
-import qi
 
 from nao_imitation_env.control.state import JointCommand
 from nao_imitation_env.errors import NaoImitationError
@@ -36,24 +35,8 @@ from nao_imitation_env.transport.naoqi import (
 HEAD_YAW = JOINT_NAMES.index("HeadYaw")
 
 
-@pytest.fixture(scope="module")
-def side(standin):
-    """A second client (the person watching the robot): ALMotion, ALMemory, StandIn."""
-    client = qi.Session()
-    client.connect(standin.url)
-    yield client
-    client.close()
-
-
 @pytest.fixture()
-def robot(side):
-    standin = side.service("StandIn")
-    standin.reset()
-    return side.service("ALMotion"), side.service("ALMemory"), standin
-
-
-@pytest.fixture()
-def transport(standin, robot):
+def transport(standin, standin_robot):
     t = NaoqiTransport(standin.url, stiffness_ramp_s=0.1)
     t.connect()
     yield t
@@ -85,8 +68,8 @@ def test_read_state_is_shaped_like_robot_state_with_standing_values(transport):
     assert transport.warnings == []
 
 
-def test_send_moves_the_robot_within_its_speed(transport, robot):
-    motion, _, standin = robot
+def test_send_moves_the_robot_within_its_speed(transport, standin_robot):
+    motion, _, standin = standin_robot
     before = standin.setAnglesCount()
     state = transport.read_state()
     q = state.q_rad.copy()
@@ -103,8 +86,8 @@ def test_send_moves_the_robot_within_its_speed(transport, robot):
     assert transport.wait_next_tick() == pytest.approx(time.monotonic(), abs=0.05)
 
 
-def test_connect_wakes_a_resting_robot_and_close_puts_it_to_rest(standin, robot):
-    motion, _, _ = robot
+def test_connect_wakes_a_resting_robot_and_close_puts_it_to_rest(standin, standin_robot):
+    motion, _, _ = standin_robot
     motion.rest()
     assert not motion.robotIsWakeUp()
     transport = NaoqiTransport(standin.url, stiffness_ramp_s=0.1)
@@ -118,8 +101,8 @@ def test_connect_wakes_a_resting_robot_and_close_puts_it_to_rest(standin, robot)
     assert transport.close() == sentence  # twice: the same, nothing more done
 
 
-def test_dry_run_reads_but_never_moves_or_stiffens(standin, robot):
-    motion, _, standin_service = robot
+def test_dry_run_reads_but_never_moves_or_stiffens(standin, standin_robot):
+    motion, _, standin_service = standin_robot
     motion.setStiffnesses("Head", 0.4)
     before = standin_service.setAnglesCount()
     transport = NaoqiTransport(standin.url, dry_run=True)
@@ -136,8 +119,8 @@ def test_dry_run_reads_but_never_moves_or_stiffens(standin, robot):
     assert motion.robotIsWakeUp()  # left as found
 
 
-def test_a_command_that_is_not_finite_is_refused_and_nothing_is_sent(transport, robot):
-    _, _, standin = robot
+def test_a_command_that_is_not_finite_is_refused_and_nothing_is_sent(transport, standin_robot):
+    _, _, standin = standin_robot
     before = standin.setAnglesCount()
     q = transport.read_state().q_rad.copy()
     q[3] = np.nan
@@ -202,8 +185,8 @@ def test_killed_robot_is_noticed_within_half_a_second_and_nothing_hangs():
         assert transport.close() == sentence
 
 
-def test_a_fall_raises_and_stops_every_further_command(transport, robot):
-    _, _, standin = robot
+def test_a_fall_raises_and_stops_every_further_command(transport, standin_robot):
+    _, _, standin = standin_robot
     q = transport.read_state().q_rad.copy()
     run_ticks(transport, q, 5)
     standin.push(25.0, 0.0, 0.0, 0.3)
@@ -219,8 +202,8 @@ def test_a_fall_raises_and_stops_every_further_command(transport, robot):
     assert "fell" in transport.close()
 
 
-def test_a_robot_lying_on_the_floor_is_refused_at_connect(standin, robot):
-    motion, memory, _ = robot
+def test_a_robot_lying_on_the_floor_is_refused_at_connect(standin, standin_robot):
+    motion, memory, _ = standin_robot
     motion.setStiffnesses("Body", 0.0)
     deadline = time.monotonic() + 5.0
     while not memory.getData(keys.HAS_FALLEN_KEY) and time.monotonic() < deadline:
@@ -231,8 +214,8 @@ def test_a_robot_lying_on_the_floor_is_refused_at_connect(standin, robot):
     assert "nothing was sent" in transport.close()
 
 
-def test_hot_joint_warns_once_critical_joint_stops(transport, robot):
-    _, _, standin = robot
+def test_hot_joint_warns_once_critical_joint_stops(transport, standin_robot):
+    _, _, standin = standin_robot
     q = transport.read_state().q_rad.copy()
     standin.setTemperatureStatus("LKneePitch", 2)
     time.sleep(0.05)
@@ -252,8 +235,8 @@ def test_hot_joint_warns_once_critical_joint_stops(transport, robot):
     assert "rest" in transport.close()
 
 
-def test_a_critical_joint_is_refused_at_connect(standin, robot):
-    _, _, standin_service = robot
+def test_a_critical_joint_is_refused_at_connect(standin, standin_robot):
+    _, _, standin_service = standin_robot
     standin_service.setTemperatureStatus("HeadYaw", 3)
     time.sleep(0.05)
     transport = NaoqiTransport(standin.url)
@@ -262,8 +245,8 @@ def test_a_critical_joint_is_refused_at_connect(standin, robot):
     assert "nothing was sent" in transport.close()
 
 
-def test_low_battery_warns(transport, robot):
-    _, _, standin = robot
+def test_low_battery_warns(transport, standin_robot):
+    _, _, standin = standin_robot
     standin.setBatteryCharge(0.15)
     time.sleep(0.05)
     transport.read_state()
