@@ -20,6 +20,7 @@ from conftest import PROJECT_ROOT
 from nao_imitation_env.evaluation.job import EpisodeJob, episode_key, error_row
 from nao_imitation_env.evaluation.journal import JOURNAL, Journal, read_journal
 from nao_imitation_env.evaluation.report import ReportError, check_episode, load_report
+from nao_imitation_env.evaluation.takes import resolve_takes
 
 DEMO = PROJECT_ROOT / "mocap" / "demo"
 
@@ -197,6 +198,25 @@ def test_resume_knows_a_take_by_its_contents_not_its_path(meri, tmp_path):
     assert len(now) == 4 and len({row["take_sha256"] for row in now}) == 2
     report = load_report(out / "report.json")["episodes"]
     assert [e["take_sha256"] for e in report] == [now[2]["take_sha256"]] * 2
+
+
+def test_two_takes_of_one_name_are_refused_and_one_file_runs_once(tmp_path):
+    for folder in ("a", "b"):
+        (tmp_path / folder).mkdir()
+    (tmp_path / "a" / "kick.mvnx").write_bytes((DEMO / "kick.mvnx").read_bytes())
+    (tmp_path / "b" / "kick.mvnx").write_bytes((DEMO / "kick_fast.mvnx").read_bytes())
+    out = tmp_path / "out"
+    refused = evaluate(tmp_path / "a", tmp_path / "b", "--out", out)
+    assert refused.returncode == 1
+    assert refused.stderr.strip().splitlines() == [
+        f"nao-imitate evaluate: error: {tmp_path / 'b' / 'kick.mvnx'}: another take is also "
+        f"named 'kick' ({tmp_path / 'a' / 'kick.mvnx'}); episodes are named by their take, "
+        "so rename one"
+    ]
+    assert not out.exists()
+    # The same file by two names, and a folder holding it: one take.
+    a = tmp_path / "a"
+    assert resolve_takes([a / "kick.mvnx", a / ".." / "a" / "kick.mvnx", a]) == [a / "kick.mvnx"]
 
 
 def test_a_policy_is_known_by_its_contents(tmp_path):

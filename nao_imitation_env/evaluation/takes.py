@@ -7,7 +7,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from nao_imitation_env.errors import NaoImitationError
-from nao_imitation_env.human.mvnx import is_take_file
+from nao_imitation_env.human.mvnx import is_take_file, take_name
 from nao_imitation_env.robot.constants import MODELS_DIR
 
 #: The project's own synthetic takes (``mocap/demo``, next to ``models/``).
@@ -20,6 +20,10 @@ class TakeNotFoundError(NaoImitationError):
     """A named take file or folder does not exist or holds no MVNX file."""
 
 
+class TakeNameError(NaoImitationError):
+    """Two different take files have the same take name."""
+
+
 def bundled_takes() -> list[Path]:
     """The synthetic demo takes, sorted by name."""
     return sorted(DEMO_TAKES_DIR.glob("*.mvnx"))
@@ -27,9 +31,13 @@ def bundled_takes() -> list[Path]:
 
 def resolve_takes(names: Iterable[str | os.PathLike]) -> list[Path]:
     """MVNX files from file and folder names (a folder stands for its ``*.mvnx`` and
-    ``*.mvnx.gz``), in order,
-    without duplicates. Raises :class:`TakeNotFoundError` naming the first bad entry."""
+    ``*.mvnx.gz``), in order, each file once however it is named.
+
+    Raises :class:`TakeNotFoundError` naming the first bad entry, and :class:`TakeNameError`
+    for two different files of one take name (``kick.mvnx`` in two folders, or beside
+    ``kick.mvnx.gz``): reports, plots and journals name an episode by its take."""
     out: list[Path] = []
+    by_name: dict[str, Path] = {}
     for name in names:
         path = Path(name)
         if path.is_dir():
@@ -40,5 +48,13 @@ def resolve_takes(names: Iterable[str | os.PathLike]) -> list[Path]:
             found = [path]
         else:
             raise TakeNotFoundError(f"{path}: no such take file or folder")
-        out.extend(p for p in found if p not in out)
+        for take in found:
+            first = by_name.setdefault(take_name(take), take)
+            if first is take:
+                out.append(take)
+            elif not os.path.samefile(first, take):
+                raise TakeNameError(
+                    f"{take}: another take is also named {take_name(take)!r} ({first}); "
+                    "episodes are named by their take, so rename one"
+                )
     return out
