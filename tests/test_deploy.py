@@ -74,8 +74,11 @@ class Command:
         raise AssertionError(f"no stderr line with {text!r}: {self.stderr()}")
 
     def finish(self, timeout_s: float = 60.0) -> tuple[int, str]:
-        """Wait for the exit; (exit status, all of stdout)."""
-        self.proc.wait(timeout=timeout_s)
+        """Wait for the exit (killed if it does not come); (exit status, all of stdout)."""
+        try:
+            self.proc.wait(timeout=timeout_s)
+        finally:
+            self.kill()
         self._reader.join(timeout=5)
         self._out_reader.join(timeout=5)
         return self.proc.returncode, "".join(self._out)
@@ -278,10 +281,7 @@ def test_nothing_listening_is_a_clear_error_within_five_seconds():
         s.bind(("127.0.0.1", 0))
         url = f"tcp://127.0.0.1:{s.getsockname()[1]}"  # closed when the test connects
     deploy = Command("deploy", "--robot", url, "--source", "udp://127.0.0.1:0", "--json")
-    try:
-        code, out = deploy.finish()
-    finally:
-        deploy.kill()
+    code, out = deploy.finish()
     connecting = next(t for t, line in deploy.lines if "connecting to" in line)
     error_at, error = deploy.lines[-1]
     assert code == 1 and out == ""
@@ -353,3 +353,51 @@ def test_a_session_killed_outright_keeps_its_record_up_to_the_last_flush(take_pa
     assert np.any(log["mode"] == 1)
     human = read_mvnx(record / "human.mvnx")  # complete up to its last flush
     assert human.num_frames >= 100
+
+
+def test_a_recording_that_cannot_be_written_stops_and_the_robot_goes_on(robot, tmp_path):
+    """A full disk in the middle of a session: the recording stops with a warning, keeps what it
+    flushed before, and the session runs to its end as without a recording."""
+    record = tmp_path / "full"
+    (record / "robot.chunks").mkdir(parents=True)
+    # The third chunk (the first holds the first tick, the second the second after it) is
+    # written through /dev/full: "No space left on device".
+    (record / "robot.chunks" / ".000002.npz.tmp").symlink_to("/dev/full")
+    seconds = 4.0
+    deploy = Command(
+        "deploy", "--robot", robot.url, "--source", str(PROJECT_ROOT / "mocap/demo/kick.mvnx"),
+        "--seconds", f"{seconds}", "--json", "--record", str(record),
+    )  # fmt: skip
+    code, out = deploy.finish()
+    assert code == 0, deploy.stderr()
+    result = json.loads(out)
+    assert result["stop_reason"] == "duration" and not result["fell"]
+    assert result["limit_violations"] == 0 and result["ticks"] > 0.9 * seconds / PERIOD_S
+    (warning,) = result["warnings"]
+    path = record / "robot.chunks" / "000002.npz"
+    assert warning == f"recording stopped: {path}: No space left on device"
+    assert sum(warning in line for _, line in deploy.lines) == 1  # said once, on a status line
+    session = json.loads((record / "session.json").read_text())
+    assert session["status"] == "failed" and "No space left on device" in session["error"]
+    assert session["record"]["ticks"] == result["ticks"]
+    # What was flushed before the failure stays readable: the first second of it.
+    log = read_robot_log(record)
+    assert 0.5 / PERIOD_S < len(log["time_s"]) < 2.5 / PERIOD_S
+    assert np.all(np.diff(log["time_s"]) > 0)
+    assert_rate_limits_hold(log["q_cmd_rad"])
+    assert not list((record / "robot.chunks").glob(".*.tmp"))
+    assert read_mvnx(record / "human.mvnx").num_frames > 0
+
+
+def test_a_recording_folder_that_cannot_be_made_is_refused_before_connecting(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    deploy = Command(
+        "deploy", "--robot", "tcp://127.0.0.1:9", "--source", "udp://127.0.0.1:0",
+        "--record", str(blocker / "session"),
+    )  # fmt: skip
+    code, out = deploy.finish()
+    assert code == 1 and out == ""
+    assert deploy.stderr().splitlines() == [
+        f"nao-imitate deploy: error: cannot record to {blocker / 'session'}: Not a directory"
+    ]

@@ -67,10 +67,7 @@ def deploy_take(robot_url, take_path, policy, tmp_path, *extra: str) -> tuple[di
         "--record", str(record), "--policy", str(policy), *extra,
         launcher=NO_TORCH,
     )  # fmt: skip
-    try:
-        code, out = deploy.finish()
-    finally:
-        deploy.kill()
+    code, out = deploy.finish()
     assert code == 0, deploy.stderr()
     assert "torch imported: False" in deploy.stderr()
     return json.loads(out), read_robot_log(record)

@@ -197,7 +197,15 @@ def test_run_command_at_the_dcm_rate():
     assert record["limit_violations"] == 0 and record["hand_error_mm"] < 25.0
 
 
-def test_run_command_errors_are_one_line():
+def test_run_command_errors_are_one_line(tmp_path):
+    blocker = tmp_path / "file"  # a file where the video's folder should be
+    blocker.write_text("")
+    result = cli("run", "--video", str(blocker / "x.mp4"))
+    assert result.returncode == 1
+    (line,) = result.stderr.strip().splitlines()
+    assert (
+        line == f"nao-imitate run: error: cannot write a video to {blocker / 'x.mp4'}: File exists"
+    )
     result = cli("run", "no/such/take.mvnx")
     assert result.returncode == 1
     assert result.stderr.strip().splitlines() == [

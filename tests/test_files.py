@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import os
 import stat
+import subprocess
+import sys
 
+import numpy as np
 import pytest
 
 from nao_imitation_env.evaluation.report import write_report
@@ -50,3 +53,54 @@ def test_takes_and_reports_are_readable_by_others(tmp_path, umask_022):
     write_report(tmp_path / "report", [])
     for name in ("report.json", "report.md"):
         assert _mode(tmp_path / "report" / name) == 0o644
+
+
+_FILL_UNTIL_FULL = """
+import resource, signal, sys
+from nao_imitation_env.human.mvnx_writer import MvnxAppender
+from nao_imitation_env.human.synth import generate
+
+take = generate("kick", 60.0)
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG instead
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[2]), resource.RLIM_INFINITY))
+out = MvnxAppender(sys.argv[1], 60.0)
+flushed = 0
+def add(i):
+    arrays = {"position": take.positions[i], "orientation": take.orientations[i]}
+    out.add(float(take.times[i]), arrays)
+
+for i in range(take.num_frames):
+    add(i)
+    if i % 10 == 9:
+        try:
+            out.flush()
+        except OSError as exc:
+            print(flushed, exc.strerror)
+            break
+        flushed = i + 1
+# Space again (the limit lifted): the frames after the lost ones are appended to those kept.
+resource.setrlimit(resource.RLIMIT_FSIZE, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
+for k in range(i + 1, i + 21):
+    add(k)
+out.close()
+print(i + 1)
+"""
+
+
+def test_a_take_recorded_until_the_disk_is_full_keeps_every_frame_flushed(tmp_path):
+    """The appender's file stays a complete MVNX of the frames flushed before a write failed
+    (here the process's file-size limit: EFBIG, as a full disk's ENOSPC)."""
+    path = tmp_path / "human.mvnx"
+    script = subprocess.run(
+        [sys.executable, "-c", _FILL_UNTIL_FULL, str(path), "60000"],
+        capture_output=True, text=True, check=True, timeout=120,
+    )  # fmt: skip
+    first, second = script.stdout.splitlines()
+    flushed, reason = first.split(maxsplit=1)
+    flushed, lost_until = int(flushed), int(second)
+    assert reason == "File too large" and 0 < flushed < lost_until
+    take = read_mvnx(path)
+    kept = list(range(flushed)) + list(range(lost_until, lost_until + 20))
+    assert take.num_frames == len(kept)
+    np.testing.assert_array_equal(take.frame_indices, kept)
+    np.testing.assert_allclose(take.positions, generate("kick", 60.0).positions[kept], atol=1e-6)

@@ -137,7 +137,14 @@ def test_every_episode_is_journalled_and_resume_runs_none_again(meri, tmp_path):
     assert fresh.returncode == 0, fresh.stderr
     assert [json.loads(line)["seed"] for line in journal_lines(out)[8:]] == [2] * 4
     assert {e["seed"] for e in load_report(out / "report.json")["episodes"]} == {2}
-    for bad, says in (("0", "must be at least 1"), ("3:3", "0 <= A < B"), ("a:b", "N or A:B")):
+    for bad, says in (
+        ("0", "must be at least 1"),
+        ("3:3", "0 <= A < B"),
+        ("a:b", "N or A:B"),
+        ("1:4294967297", "seeds must be below 2**32"),
+        ("99999999999999999999", "seeds must be below 2**32"),
+        ("1000001", "1 takes x 3 speeds x 1000001 seeds = 3000003 episodes: more than 1000000"),
+    ):
         refused = evaluate(meri, "--seeds", bad, "--out", tmp_path / "bad")
         assert refused.returncode == 1 and says in refused.stderr, refused.stderr
 

@@ -300,3 +300,8 @@ def test_synth_command_writes_the_requested_takes(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
     assert cli(["synth", "--out", str(tmp_path / "y"), "--rate", "0"]) == 1
     assert "frame rate" in capsys.readouterr().err
+    blocker = tmp_path / "kick.mvnx"  # a file where the folder should be
+    assert cli(["synth", "--out", str(blocker / "z"), "--only", "kick"]) == 1
+    assert capsys.readouterr().err.splitlines() == [
+        f"nao-imitate synth: error: cannot write the takes to {blocker / 'z'}: Not a directory"
+    ]

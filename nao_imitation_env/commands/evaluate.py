@@ -17,6 +17,10 @@ HELP = (
 )
 #: Errors printed to stderr at the end (all of them are in the report).
 MAX_ERRORS_PRINTED = 20
+#: Seeds are below this (numpy's 32-bit seeds; a report's JSON numbers stay exact).
+SEED_LIMIT = 2**32
+#: Most episodes of one sweep (its jobs are made up front).
+MAX_EPISODES = 1_000_000
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -77,6 +81,8 @@ def parse_seeds(text: str) -> range:
         raise NaoImitationError(f"--seeds {text}: must be at least 1")
     if not 0 <= start < end:
         raise NaoImitationError(f"--seeds {text}: A:B needs 0 <= A < B")
+    if end > SEED_LIMIT:
+        raise NaoImitationError(f"--seeds {text}: seeds must be below 2**32")
     return range(start, end)
 
 
@@ -114,6 +120,12 @@ def main(args: argparse.Namespace) -> int:
     if args.jobs < 0:
         raise NaoImitationError(f"--jobs {args.jobs}: must be >= 0 (0: one per core)")
     takes = resolve_takes(args.takes)
+    episodes = len(takes) * len(speeds) * len(seeds)
+    if episodes > MAX_EPISODES:
+        raise NaoImitationError(
+            f"{len(takes)} takes x {len(speeds)} speeds x {len(seeds)} seeds = {episodes} "
+            f"episodes: more than {MAX_EPISODES} in one sweep"
+        )
     if args.policy != "none":
         from nao_imitation_env.evaluation.policy import load_policy
 

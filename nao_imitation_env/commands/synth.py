@@ -23,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.human import synth
 
     if args.list:
@@ -35,6 +36,10 @@ def main(args: argparse.Namespace) -> int:
             raise synth.UnknownMotionError(
                 f"unknown motion {name!r}; known: {', '.join(synth.MOTIONS)}"
             )
-    for path in synth.write_demo_takes(args.out, names, args.rate):
+    try:
+        written = synth.write_demo_takes(args.out, names, args.rate)
+    except OSError as exc:
+        raise NaoImitationError(f"cannot write the takes to {args.out}: {exc.strerror}") from exc
+    for path in written:
         print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
     return 0

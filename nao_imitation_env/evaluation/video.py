@@ -169,8 +169,11 @@ class VideoRecorder:
         self.path = Path(path)
         self.every = max(1, round(1.0 / (fps * control_period_s)))
         self.fps = 1.0 / (self.every * control_period_s)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise VideoError(f"cannot write a video to {self.path}: {exc.strerror}") from exc
         self.renderer = make_renderer(model, width, height)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self._writer = imageio.get_writer(
                 str(self.path), fps=self.fps, codec="libx264", quality=7, macro_block_size=16

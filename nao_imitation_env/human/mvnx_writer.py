@@ -215,21 +215,65 @@ class MvnxAppender:
         self.frames += 1
 
     def flush(self) -> None:
-        """Write the frames added so far; the file is a complete MVNX afterwards."""
+        """Write the frames added so far; the file is a complete MVNX afterwards.
+
+        A write that fails (OSError: a full disk) drops those frames and leaves the file a
+        complete MVNX of the frames flushed before; the error is raised."""
+        body = "\n".join(self._pending) + "\n" if self._pending else ""
+        self._pending = []
         if self._file is None:
+            self._open()
+        tail = self._tail
+        try:
+            self._file.seek(tail)
+            self._file.write(body)
+            self._tail = self._file.tell()
+            self._file.write(_FOOTER)
+            self._file.truncate()
+            self._file.flush()
+        except OSError:
+            self._restore(tail)
+            raise
+
+    def _open(self) -> None:
+        """Create the file with its header, or reopen the frames written so far."""
+        if self._tail == 0:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "w", encoding="utf-8", newline="\n")  # noqa: SIM115
             header = _header_lines(self.metadata, self.frame_rate, {}, {}, False, self._formats)
             self._file.write("\n".join(header) + "\n")
             self._tail = self._file.tell()
-        body = "\n".join(self._pending) + "\n" if self._pending else ""
+        else:
+            self._file = open(self.path, "r+", encoding="utf-8", newline="\n")  # noqa: SIM115
+
+    def _restore(self, tail: int) -> None:
+        """Cut the file back to ``tail`` (the end of the frames flushed before) and close it
+        again. The buffered text that failed is dropped with the file object, then the file is
+        reopened, so a later flush appends to the frames kept (best effort)."""
+        self._tail = tail
+        try:
+            self._file.close()
+        except OSError:
+            pass  # the buffer's write failed again; it goes with the file object
+        self._file = None
+        try:
+            self._open()
+            self._file.seek(tail)
+            self._file.truncate()
+            self._file.write(_FOOTER)
+            self._file.flush()
+        except OSError:
+            self.abort()
+
+    def abort(self) -> None:
+        """Close the file without the frames not yet flushed (it keeps those flushed)."""
         self._pending = []
-        self._file.seek(self._tail)
-        self._file.write(body)
-        self._tail = self._file.tell()
-        self._file.write(_FOOTER)
-        self._file.truncate()
-        self._file.flush()
+        if self._file is not None:
+            try:
+                self._file.close()
+            except OSError:
+                pass  # the buffer's write failed again: the file ends at its last good flush
+            self._file = None
 
     def close(self) -> None:
         """Flush and close (idempotent)."""

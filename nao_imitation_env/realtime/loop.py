@@ -282,9 +282,7 @@ class RealtimeLoop:
         state = self.transport.read_state()
         t2 = clock()
         for warning in getattr(self.transport, "warnings", None) or ():
-            self._new_warnings.append(warning)
-            if warning not in self.warnings:
-                self.warnings.append(warning)
+            self._warn(warning)
         if tilt_rad(state.torso_quat_wxyz) > cfg.fall_tilt_rad:
             self.fall_time_s = t2 - self.start_s
             return "robot_fell"
@@ -367,12 +365,20 @@ class RealtimeLoop:
         else:
             self.pose_window.note(t3 - t1, None, None)
         self.garbage.collect()  # in the period's spare time, as the recorder's work
-        if self.recorder is not None:
+        if self.recorder is not None and self.recorder.error is None:
             self.recorder.work(self.pose_window.spare_until_s(due_s + self.period_s))
+            if self.recorder.error is not None:
+                self._warn(f"recording stopped: {self.recorder.error}")
         end = clock()
         record.tick_s = end - t1 - pose_wait
         self.stats.tick(record.tick_s, stages, latency, processing, end - due_s)
         return reason
+
+    def _warn(self, warning: str) -> None:
+        """For the next status line, and once for the record's ``warnings``."""
+        self._new_warnings.append(warning)
+        if warning not in self.warnings:
+            self.warnings.append(warning)
 
     def _pose_plan(self, due_s: float, now_s: float) -> tuple[float, float] | None:
         """(read at, wait until) when this tick waits for a pose of the stream

@@ -12,8 +12,9 @@
   ``support_phase`` (-1 standby), ``residual_com_m`` (ticks, 2: the policy's residual CoM
   offset, support frame, m; NaN without one or in standby), ``tick_s`` and per-stage times
   ``stage_<name>_s``.
-* ``session.json``: ``{"status": "running" | "finished", "record": {...}}``; the final record
-  of the session once it has stopped.
+* ``session.json``: ``{"status": "running" | "finished" | "failed", "record": {...}}``; the
+  final record of the session once it has stopped; ``"failed"`` with ``error`` when a write
+  failed.
 
 Robustness: every ``flush_period_s`` (1 s) the ticks since the last flush are written as one
 chunk file ``robot.chunks/NNNNNN.npz`` (each written atomically), the new poses are appended to
@@ -21,11 +22,14 @@ chunk file ``robot.chunks/NNNNNN.npz`` (each written atomically), the new poses 
 into ``robot.npz`` (atomically) and removed. A process that dies keeps everything up to its last
 flush: :func:`read_robot_log` reads ``robot.npz`` or, failing that, the chunks. Formatting
 poses as MVNX text is done in the loop's spare time (:meth:`SessionRecorder.work`), never
-delaying a command.
+delaying a command. A write that fails during the session (a full disk, a removed drive) stops
+the recording, never the robot: :attr:`SessionRecorder.error` says what failed, the files keep
+what was flushed before it, and nothing more is kept in memory.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import threading
@@ -35,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from nao_imitation_env.errors import NaoImitationError
 from nao_imitation_env.files import write_text_atomically
 from nao_imitation_env.human.mvnx_writer import MvnxAppender
 from nao_imitation_env.human.take import TakeMetadata
@@ -59,6 +64,10 @@ _FIELDS = (
     "residual_com_m",
     "tick_s",
 )
+
+
+class RecordingError(NaoImitationError):
+    """The recording folder cannot be created or written."""
 
 
 def _row(record) -> dict[str, Any]:
@@ -91,9 +100,18 @@ def _row(record) -> dict[str, Any]:
 
 def _save_npz_atomically(path: Path, arrays: dict[str, np.ndarray]) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as handle:
-        np.savez(handle, **arrays)
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as handle:
+            np.savez(handle, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
 
 
 def read_robot_log(directory: str | os.PathLike) -> dict[str, np.ndarray]:
@@ -122,6 +140,9 @@ class SessionRecorder:
         frame_rate_hz: the MVNX ``frameRate`` attribute (the frames carry their own times).
         flush_period_s: seconds between flushes.
         clock: monotonic seconds.
+
+    Raises :class:`RecordingError` if the folder cannot be made or written. Afterwards a failed
+    write sets :attr:`error` ("PATH: reason") and ends the recording; no method raises for it.
     """
 
     def __init__(
@@ -133,20 +154,12 @@ class SessionRecorder:
         clock=time.monotonic,
     ) -> None:
         self.directory = Path(directory)
-        self.directory.mkdir(parents=True, exist_ok=True)
         self.clock = clock
         self.flush_period_s = flush_period_s
         self.control_rate_hz = control_rate_hz
+        self.error: str | None = None
         self._chunks = self.directory / "robot.chunks"
-        self._chunks.mkdir(exist_ok=True)
-        for old in self._chunks.glob("*.npz"):
-            old.unlink()
-        (self.directory / "robot.npz").unlink(missing_ok=True)
-        self._mvnx = MvnxAppender(
-            self.directory / "human.mvnx",
-            frame_rate_hz,
-            TakeMetadata(comment="nao-imitation real-time session: poses as they arrived"),
-        )
+        self._session_path = self.directory / "session.json"
         self._lock = threading.Lock()
         self._poses: list = []
         self._rows: list[dict[str, Any]] = []
@@ -156,21 +169,37 @@ class SessionRecorder:
         self._fields: tuple[str, ...] | None = None
         self._next_flush_s = self._start_s + flush_period_s
         self._closed = False
-        self._write_session("running", None)
+        try:
+            self._chunks.mkdir(parents=True, exist_ok=True)
+            for old in self._chunks.glob("*.npz"):
+                old.unlink()
+            (self.directory / "robot.npz").unlink(missing_ok=True)
+            self._mvnx = MvnxAppender(
+                self.directory / "human.mvnx",
+                frame_rate_hz,
+                TakeMetadata(comment="nao-imitation real-time session: poses as they arrived"),
+            )
+            self._write_session("running", None)
+        except OSError as exc:
+            raise RecordingError(f"cannot record to {self.directory}: {_reason(exc)}") from exc
 
     # -- input -------------------------------------------------------------------------------
     def add_pose(self, pose) -> None:
         """A pose as it arrived (thread-safe; from the listener's thread)."""
         with self._lock:
-            self._poses.append(pose)
+            if self.error is None:
+                self._poses.append(pose)
 
     def add_tick(self, record) -> None:
         """One tick of the loop (:class:`~.loop.TickRecord`)."""
-        self._rows.append(_row(record))
+        if self.error is None:
+            self._rows.append(_row(record))
 
     # -- output ------------------------------------------------------------------------------
     def work(self, deadline_s: float) -> None:
         """Format poses until ``deadline_s`` (clock); flush when a flush is due."""
+        if self.error is not None:
+            return
         while self.clock() < deadline_s:
             with self._lock:
                 if not self._poses:
@@ -204,33 +233,63 @@ class SessionRecorder:
     def flush(self) -> None:
         """Write the ticks and the formatted poses so far, and the running record."""
         self._next_flush_s = self.clock() + self.flush_period_s
-        if self._rows:
-            rows, self._rows = self._rows, []
-            arrays = {k: np.array([r[k] for r in rows]) for k in rows[0]}
-            _save_npz_atomically(self._chunks / f"{self._chunk_index:06d}.npz", arrays)
-            self._chunk_index += 1
-        if self._mvnx.frames:
-            self._mvnx.flush()
-        self._write_session("running", None)
+        if self.error is not None:
+            return
+        target = self._chunks / f"{self._chunk_index:06d}.npz"
+        try:
+            if self._rows:
+                arrays = {k: np.array([r[k] for r in self._rows]) for k in self._rows[0]}
+                _save_npz_atomically(target, arrays)
+                self._rows = []
+                self._chunk_index += 1
+            target = self._mvnx.path
+            if self._mvnx.frames:
+                self._mvnx.flush()
+            target = self._session_path
+            self._write_session("running", None)
+        except OSError as exc:
+            self._fail(target, exc)
 
     def close(self, record: dict[str, Any] | None) -> None:
         """Format every pose left, flush, join the chunks into ``robot.npz``, write the final
-        ``session.json`` (``record`` None: the session ended by an error before it had one)."""
+        ``session.json`` (``record`` None: the session ended by an error before it had one).
+        After a failed write only ``session.json`` is attempted, as ``"failed"``."""
         if self._closed:
             return
         self._closed = True
         with self._lock:
             poses, self._poses = self._poses, []
-        for pose in poses:
-            self._format(pose)
-        self.flush()
-        self._mvnx.close()
-        arrays = read_robot_log(self.directory)
-        _save_npz_atomically(self.directory / "robot.npz", arrays)
-        for chunk in self._chunks.glob("*.npz"):
-            chunk.unlink()
-        self._chunks.rmdir()
-        self._write_session("finished", record)
+        if self.error is None:
+            for pose in poses:
+                self._format(pose)
+            self.flush()
+        if self.error is None:
+            target = self._mvnx.path
+            try:
+                self._mvnx.close()
+                target = self.directory / "robot.npz"
+                _save_npz_atomically(target, read_robot_log(self.directory))
+                target = self._chunks
+                for chunk in self._chunks.glob("*.npz"):
+                    chunk.unlink()
+                self._chunks.rmdir()
+                target = self._session_path
+                self._write_session("finished", record)
+                return
+            except OSError as exc:
+                self._fail(target, exc)
+        try:
+            self._write_session("failed", record)
+        except OSError:
+            pass  # the folder is gone or full: what it holds is what was flushed
+
+    def _fail(self, path: Path, exc: OSError) -> None:
+        """End the recording after a failed write of ``path`` (the session goes on)."""
+        self.error = f"{path}: {_reason(exc)}"
+        self._rows = []
+        with self._lock:
+            self._poses = []
+        self._mvnx.abort()
 
     def _write_session(self, status: str, record: dict[str, Any] | None) -> None:
         body = {
@@ -239,4 +298,6 @@ class SessionRecorder:
             "human_frames": self._mvnx.frames,
             "record": record,
         }
-        write_text_atomically(self.directory / "session.json", json.dumps(body, indent=2) + "\n")
+        if self.error is not None:
+            body["error"] = self.error
+        write_text_atomically(self._session_path, json.dumps(body, indent=2) + "\n")
