@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import secrets
@@ -9,8 +10,14 @@ from pathlib import Path
 
 
 def write_text_atomically(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` (UTF-8, ``\\n`` line ends) to ``path`` through a temporary file in the
-    same folder, renamed over ``path`` once complete; the folder is created if missing.
+    """Write ``text`` (UTF-8, ``\\n`` line ends as given) as :func:`write_bytes_atomically`."""
+    write_bytes_atomically(path, text.encode("utf-8"))
+
+
+def write_bytes_atomically(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder, renamed over
+    ``path`` once complete; the folder is created if missing. On failure (OSError) ``path`` is
+    as it was and no temporary is left.
 
     The temporary file is created as ``open(path, "w")`` would create ``path`` (mode 0666
     less the umask), so the result is readable as any other output file, not private to the
@@ -26,11 +33,12 @@ def write_text_atomically(path: str | os.PathLike, text: str) -> None:
         except FileExistsError:  # another writer's temporary: draw another name
             continue
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
-            handle.write(text)
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
         os.replace(tmp, path)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            tmp.unlink()
         raise
 
 

@@ -36,11 +36,27 @@ def test_text_is_written_whole_with_the_umask_mode(tmp_path, umask_022):
     assert [p.name for p in path.parent.iterdir()] == ["note.md"]  # no temporary file left
 
 
+_WRITE_PAST_THE_LIMIT = """
+import resource, signal, sys
+from nao_imitation_env.files import write_text_atomically
+
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, (10_000, resource.RLIM_INFINITY))
+try:
+    write_text_atomically(sys.argv[1], "new\\n" * 10_000)
+except OSError as exc:
+    print(exc.strerror)
+"""
+
+
 def test_a_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
     path = tmp_path / "note.md"
     path.write_text("old\n")
-    with pytest.raises(TypeError):
-        write_text_atomically(path, None)  # type: ignore[arg-type]
+    script = subprocess.run(
+        [sys.executable, "-c", _WRITE_PAST_THE_LIMIT, str(path)],
+        capture_output=True, text=True, check=True, timeout=60,
+    )  # fmt: skip
+    assert script.stdout.strip() == "File too large"
     assert path.read_text() == "old\n"
     assert [p.name for p in tmp_path.iterdir()] == ["note.md"]
 

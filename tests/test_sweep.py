@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -205,6 +206,60 @@ def test_resume_knows_a_take_by_its_contents_not_its_path(meri, tmp_path):
     assert len(now) == 4 and len({row["take_sha256"] for row in now}) == 2
     report = load_report(out / "report.json")["episodes"]
     assert [e["take_sha256"] for e in report] == [now[2]["take_sha256"]] * 2
+
+
+def evaluate_with_disk_space(limit_bytes: int, *args) -> subprocess.CompletedProcess:
+    """``evaluate`` whose files cannot grow past ``limit_bytes`` (the process's file-size
+    limit: a write past it fails with EFBIG, as one on a full disk with ENOSPC)."""
+
+    def limited() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, resource.RLIM_INFINITY))
+
+    command = [sys.executable, "-m", "nao_imitation_env.cli", "evaluate", *map(str, args)]
+    return subprocess.run(
+        command, capture_output=True, text=True, cwd=PROJECT_ROOT, timeout=600,
+        preexec_fn=limited,
+    )  # fmt: skip
+
+
+def test_a_full_disk_stops_the_sweep_keeping_every_episode_journalled(tmp_path):
+    out = tmp_path / "out"
+    sweep = (DEMO / "squat.mvnx", DEMO / "kick.mvnx", "--speeds", "2,3", "--seeds", "2")
+    full = evaluate_with_disk_space(2000, *sweep, "--jobs", "2", "--no-plots", "--out", out)
+    assert full.returncode == 1
+    (error,) = [line for line in full.stderr.splitlines() if "error" in line]
+    assert error == (
+        f"nao-imitate evaluate: error: cannot write {out / JOURNAL}: File too large (the "
+        "episodes journalled before are kept; --resume runs the others)"
+    )
+    assert "Traceback" not in full.stderr
+    kept = journal_lines(out)
+    assert 1 <= len(kept) < 8 and (out / JOURNAL).read_text().endswith("\n")
+    for line in kept:
+        check_episode(json.loads(line))  # whole rows only: the one that failed is cut off
+    assert not (out / "report.json").exists()
+
+    # Room again: the rest runs and the report covers them all.
+    resumed = evaluate(*sweep, "--jobs", "2", "--no-plots", "--out", out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert journal_lines(out)[: len(kept)] == kept and len(journal_lines(out)) == 8
+    assert len(load_report(out / "report.json")["episodes"]) == 8
+
+
+def test_a_report_that_cannot_be_written_is_one_error_and_resume_writes_it(tmp_path):
+    out = tmp_path / "out"
+    sweep = (DEMO / "squat.mvnx", "--speeds", "2,3", "--no-plots", "--out", out)
+    full = evaluate_with_disk_space(2000, *sweep)
+    assert full.returncode == 1 and len(journal_lines(out)) == 2
+    assert full.stderr.strip().splitlines()[-1] == (
+        f"nao-imitate evaluate: error: cannot write {out / 'report.json'}: File too large (the "
+        f"episodes are in {out / JOURNAL}; --resume writes it)"
+    )
+    assert not (out / "report.json").exists() and not list(out.glob(".*.tmp"))
+    resumed = evaluate(*sweep, "--resume")
+    assert resumed.returncode == 0 and "resumed: 2 episodes" in resumed.stdout
+    assert len(load_report(out / "report.json")["episodes"]) == 2
 
 
 def test_two_takes_of_one_name_are_refused_and_one_file_runs_once(tmp_path):

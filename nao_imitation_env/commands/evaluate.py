@@ -146,17 +146,22 @@ def main(args: argparse.Namespace) -> int:
         outcome = run_sweep(jobs, backend, journal, on_result=bar.update)
 
     from nao_imitation_env.evaluation.plots import plot_summary
-    from nao_imitation_env.evaluation.report import write_report
+    from nao_imitation_env.evaluation.report import ReportError, write_report
 
     episode_plots = sorted({job.plot_name for job in jobs if (out / job.plot_name).is_file()})
-    report = write_report(
-        out,
-        outcome.rows,
-        plots=["summary.png"],
-        episode_plots=episode_plots,
-        not_run=outcome.not_run,
-    )
-    plot_summary(report, out / "summary.png")
+    try:
+        report = write_report(
+            out,
+            outcome.rows,
+            plots=["summary.png"],
+            episode_plots=episode_plots,
+            not_run=outcome.not_run,
+        )
+        plot_summary(report, out / "summary.png")
+    except ReportError as exc:
+        raise ReportError(
+            f"{exc} (the episodes are in {journal.path}; --resume writes it)"
+        ) from exc
     if outcome.resumed:
         print(f"resumed: {outcome.resumed} episodes from {out / 'episodes.jsonl'}")
     errors = [row["error"] for row in outcome.rows if "error" in row]

@@ -1,9 +1,11 @@
 """``DIR/episodes.jsonl``: every finished episode of a sweep, appended the moment it finishes.
 
 One JSON object per line (a report row: an episode record, or an errored episode's identity
-and ``error``), written in one call, flushed and synced, so a kill loses at most the line
-being written. Reading tolerates a torn last line (it is dropped, and cut off the file before
-anything is appended); any other line that is not a JSON object is an error naming the line.
+and ``error``), written unbuffered and synced, so a kill loses at most the line being written.
+A line that cannot be written (a full disk) is cut off again and raises :class:`ReportError`:
+the lines before it stay. Reading tolerates a torn last line (it is dropped, and cut off the
+file before anything is appended); any other line that is not a JSON object is an error naming
+the line.
 """
 
 from __future__ import annotations
@@ -40,20 +42,36 @@ class Journal:
                 "to continue it, or write to another --out folder"
             )
         try:
-            self._file = open(self.path, "ab")  # noqa: SIM115 - closed in close()
+            # Unbuffered: nothing is left in a buffer to be written (or fail) later.
+            self._file = open(self.path, "ab", buffering=0)  # noqa: SIM115 - closed in close()
             if self._file.tell() > good_bytes:  # a torn last line: cut it off
                 self._file.truncate(good_bytes)
             if good_bytes and self.path.read_bytes()[good_bytes - 1 : good_bytes] != b"\n":
-                self._file.write(b"\n")  # a complete last row that lost only its newline
+                self._write(b"\n")  # a complete last row that lost only its newline
         except OSError as exc:
             raise ReportError(f"cannot write {self.path}: {exc}") from exc
 
     def append(self, row: dict[str, Any]) -> None:
-        """Write ``row`` as one line, flushed to disk."""
+        """Write ``row`` as one line, synced to disk; :class:`ReportError` if it cannot be."""
         line = json.dumps(finite(row), separators=(",", ":")) + "\n"
-        self._file.write(line.encode("utf-8"))
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        start = self._file.tell()
+        try:
+            self._write(line.encode("utf-8"))
+            os.fsync(self._file.fileno())
+        except OSError as exc:
+            try:
+                self._file.truncate(start)
+            except OSError:
+                pass  # a torn last line: dropped when the journal is read
+            raise ReportError(
+                f"cannot write {self.path}: {exc.strerror or exc} (the episodes journalled "
+                "before are kept; --resume runs the others)"
+            ) from exc
+
+    def _write(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view:  # an unbuffered write may take part of it
+            view = view[self._file.write(view) :]
 
     def close(self) -> None:
         self._file.close()

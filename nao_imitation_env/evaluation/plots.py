@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -17,6 +18,9 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from nao_imitation_env.evaluation.report import ReportError
+from nao_imitation_env.files import write_bytes_atomically
+
 _COM = "tab:blue"
 _COP = "tab:red"
 _REF = "tab:gray"
@@ -25,13 +29,18 @@ _POLY = "tab:green"
 
 
 def _save(fig: Figure, path: str | os.PathLike | BinaryIO) -> Path | BinaryIO:
-    """Write ``fig`` as PNG to a file name (folder created) or a binary file object."""
+    """Write ``fig`` as PNG to a binary file object, or to a file name (whole or not at all,
+    folder created; :class:`~.report.ReportError` if it cannot be written)."""
     if hasattr(path, "write"):
         FigureCanvasAgg(fig).print_png(path)
         return path
+    png = io.BytesIO()
+    FigureCanvasAgg(fig).print_png(png)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    FigureCanvasAgg(fig).print_png(str(path))
+    try:
+        write_bytes_atomically(path, png.getvalue())
+    except OSError as exc:
+        raise ReportError(f"cannot write {path}: {exc.strerror or exc}") from exc
     return path
 
 

@@ -214,8 +214,14 @@ def write_report(
     except OSError as exc:
         raise ReportError(f"cannot create the report folder {out}: {exc}") from exc
     report = build_report(episodes, not_run)
-    write_text_atomically(out / REPORT_JSON, json.dumps(finite(report), indent=2) + "\n")
-    write_text_atomically(out / REPORT_MD, markdown(report, plots, episode_plots))
+    for name, text in (
+        (REPORT_JSON, json.dumps(finite(report), indent=2) + "\n"),
+        (REPORT_MD, markdown(report, plots, episode_plots)),
+    ):
+        try:
+            write_text_atomically(out / name, text)
+        except OSError as exc:
+            raise ReportError(f"cannot write {out / name}: {exc.strerror or exc}") from exc
     return report
 
 

@@ -12,12 +12,15 @@ from __future__ import annotations
 import signal
 import threading
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 from nao_imitation_env.evaluation.job import EpisodeJob, episode_key
 from nao_imitation_env.evaluation.journal import Journal
+from nao_imitation_env.evaluation.report import ReportError
+from nao_imitation_env.files import write_bytes_atomically
 
 
 @dataclass(frozen=True)
@@ -106,9 +109,10 @@ def run_sweep(
     """Run the jobs not yet in ``journal`` (finished rows in it are kept; errored ones run
     again), appending each row to it as it arrives; plots go next to it.
 
-    Ctrl-C or SIGTERM stops the backend and returns what finished (``signal`` says which).
-    ``on_result(n)`` is told of n more rows (a progress bar's ``update``), the resumed ones
-    first."""
+    Ctrl-C or SIGTERM stops the backend and returns what finished (``signal`` says which). A
+    row or plot that cannot be written stops it too and raises :class:`ReportError` (the rows
+    journalled before stay). ``on_result(n)`` is told of n more rows (a progress bar's
+    ``update``), the resumed ones first."""
     out = journal.path.parent
     keys = [episode_key(job.identity()) for job in jobs]
     wanted = set(keys)
@@ -124,20 +128,20 @@ def run_sweep(
         on_result(len(done))
     with _Interrupts() as interrupts:
         try:
-            for result in backend.results([jobs[i] for i in todo]):
-                i = todo[result.index]
-                if result.row is None:
-                    lost[i] = result.lost or "lost"
-                    continue
-                with interrupts.atomic():
-                    journal.append(result.row)
-                    rows[i] = result.row
-                if result.plot_png is not None:
-                    path = out / jobs[i].plot_name
-                    path.parent.mkdir(parents=True, exist_ok=True)
-                    path.write_bytes(result.plot_png)
-                if on_result is not None:
-                    on_result(1)
+            # closing(): an error here (a journal that cannot be written) stops the workers now.
+            with closing(backend.results([jobs[i] for i in todo])) as results:
+                for result in results:
+                    i = todo[result.index]
+                    if result.row is None:
+                        lost[i] = result.lost or "lost"
+                        continue
+                    with interrupts.atomic():
+                        journal.append(result.row)
+                        rows[i] = result.row
+                    if result.plot_png is not None:
+                        _write_plot(out / jobs[i].plot_name, result.plot_png)
+                    if on_result is not None:
+                        on_result(1)
         except KeyboardInterrupt:
             interrupts.signum = interrupts.signum or signal.SIGINT
         else:
@@ -153,3 +157,13 @@ def run_sweep(
         resumed=len(done),
         signal=interrupts.signum,
     )
+
+
+def _write_plot(path: Path, png: bytes) -> None:
+    try:
+        write_bytes_atomically(path, png)
+    except OSError as exc:
+        raise ReportError(
+            f"cannot write {path}: {exc.strerror or exc} (the episodes journalled are kept; "
+            "--resume runs the others)"
+        ) from exc
