@@ -96,3 +96,16 @@ def standin_robot(standin_client):
     standin = standin_client.service("StandIn")
     standin.reset()
     return standin_client.service("ALMotion"), standin_client.service("ALMemory"), standin
+
+
+def file_size_limit(limit_bytes: int):
+    """A ``preexec_fn`` for a child whose files cannot grow past ``limit_bytes``: a write past it
+    fails with EFBIG (SIGXFSZ ignored), as one on a full disk fails with ENOSPC."""
+    import resource
+    import signal
+
+    def limited() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, resource.RLIM_INFINITY))
+
+    return limited

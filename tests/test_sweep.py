@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import resource
 import signal
 import subprocess
 import sys
@@ -16,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import PROJECT_ROOT
+from conftest import PROJECT_ROOT, file_size_limit
 
 from nao_imitation_env.evaluation.job import EpisodeJob, episode_key, error_row
 from nao_imitation_env.evaluation.journal import JOURNAL, Journal, read_journal
@@ -209,17 +208,11 @@ def test_resume_knows_a_take_by_its_contents_not_its_path(meri, tmp_path):
 
 
 def evaluate_with_disk_space(limit_bytes: int, *args) -> subprocess.CompletedProcess:
-    """``evaluate`` whose files cannot grow past ``limit_bytes`` (the process's file-size
-    limit: a write past it fails with EFBIG, as one on a full disk with ENOSPC)."""
-
-    def limited() -> None:
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, resource.RLIM_INFINITY))
-
+    """``evaluate`` whose files cannot grow past ``limit_bytes`` (:func:`file_size_limit`)."""
     command = [sys.executable, "-m", "nao_imitation_env.cli", "evaluate", *map(str, args)]
     return subprocess.run(
         command, capture_output=True, text=True, cwd=PROJECT_ROOT, timeout=600,
-        preexec_fn=limited,
+        preexec_fn=file_size_limit(limit_bytes),
     )  # fmt: skip
 
 

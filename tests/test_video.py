@@ -15,7 +15,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from conftest import PROJECT_ROOT
+from conftest import PROJECT_ROOT, file_size_limit
 
 DEMO_TAKE = PROJECT_ROOT / "mocap" / "demo" / "both_arms_raise.mvnx"
 
@@ -100,3 +100,22 @@ def test_short_video_shows_the_robot_and_the_moving_human_figure(tmp_path):
     top_first = np.nonzero(orange_mask(first))[0].min()
     top_up = np.nonzero(orange_mask(arms_up))[0].min()
     assert top_up < top_first - 5, "the figure's hands did not go up"
+
+
+def test_a_video_that_cannot_be_finished_is_an_error_after_the_record(tmp_path):
+    """A full disk while ffmpeg writes: ``run`` prints the episode's record, then one error
+    line, and exits 1, instead of calling a broken file a video."""
+    render_video(tmp_path)  # skips or fails here, saying why, without a GL backend
+    out = tmp_path / "cut.mp4"
+    result = subprocess.run(
+        [sys.executable, "-m", "nao_imitation_env.cli", "run", str(DEMO_TAKE), "--speed", "3",
+         "--json", "--video", str(out)],
+        capture_output=True, text=True, timeout=300, cwd=PROJECT_ROOT,
+        preexec_fn=file_size_limit(20_000),
+    )  # fmt: skip
+    assert result.returncode == 1
+    record = json.loads(result.stdout)
+    assert record["take"] == "both_arms_raise" and not record["fell"]
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"nao-imitate run: error: {out}: the video is incomplete (")
+    assert "is the disk full?" in last and "Traceback" not in result.stderr

@@ -120,8 +120,10 @@ def main(args: argparse.Namespace) -> int:
         config = EpisodeConfig(control_rate_hz=args.rate, settle_s=args.settle, world=args.world)
         record = run_episode(take, args.speed, args.seed, policy, config=config, on_tick=hooks)
     finally:
-        hooks.close()
+        unfinished = hooks.close()
     print(json.dumps(record, indent=2) if args.json else format_record(record))
+    if unfinished is not None:
+        raise unfinished  # after the episode's record: the episode ran, its video did not
     if args.video and not args.json:
         print(f"video: {args.video} ({hooks.video_frames} frames)")
     return 1 if record["fell"] or record["limit_violations"] else 0
@@ -178,11 +180,19 @@ class _Hooks:
         self.viewer.sync()
         self.pacer.wait()
 
-    def close(self) -> None:
+    def close(self) -> Exception | None:
+        """Close the video and the viewer; the video's error, if it could not be finished."""
+        unfinished = None
         if self.video is not None:
-            self.video.close()
+            from nao_imitation_env.evaluation.video import VideoError
+
+            try:
+                self.video.close()
+            except VideoError as exc:
+                unfinished = exc
         if self.viewer is not None:
             self.viewer.close()
+        return unfinished
 
 
 class _NoPacer:

@@ -209,8 +209,21 @@ class VideoRecorder:
         return self.renderer.render()
 
     def close(self) -> None:
-        """Finish the MP4 file and free the GL context."""
+        """Finish the MP4 file, free the GL context, and read the file back: a video that
+        ffmpeg could not finish (a full disk) raises :class:`VideoError` instead of passing for
+        a good one."""
         try:
             self._writer.close()
         finally:
             self.renderer.close()
+        import imageio_ffmpeg
+
+        try:
+            readable, _ = imageio_ffmpeg.count_frames_and_secs(str(self.path))
+        except (RuntimeError, OSError):
+            readable = 0
+        if readable != self.frames:
+            raise VideoError(
+                f"{self.path}: the video is incomplete ({readable} of {self.frames} frames "
+                "readable; is the disk full?)"
+            )
