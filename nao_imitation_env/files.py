@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import os
 import secrets
+from collections.abc import Mapping
 from pathlib import Path
+
+import numpy as np
 
 
 def write_text_atomically(path: str | os.PathLike, text: str) -> None:
@@ -40,6 +44,16 @@ def write_bytes_atomically(path: str | os.PathLike, data: bytes) -> None:
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
+
+
+def write_npz_atomically(
+    path: str | os.PathLike, arrays: Mapping[str, np.ndarray], compressed: bool = False
+) -> None:
+    """Write ``arrays`` as a numpy .npz file at ``path`` exactly (no suffix added), as
+    :func:`write_bytes_atomically`: a reader never finds half an archive."""
+    buffer = io.BytesIO()
+    (np.savez_compressed if compressed else np.savez)(buffer, **arrays)
+    write_bytes_atomically(path, buffer.getvalue())
 
 
 def sha256_of_files(*paths: str | os.PathLike) -> str:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import file_size_limit
 
 from nao_imitation_env.control.safety import command_within_limits
 from nao_imitation_env.human.mvnx import read_mvnx
@@ -37,7 +38,12 @@ class Command:
     """``nao-imitate ARGS`` in a child process; stderr lines collected with their times.
     ``launcher``: the Python arguments that run the CLI (default ``-m nao_imitation_env.cli``)."""
 
-    def __init__(self, *args: str, launcher: tuple[str, ...] = ("-m", "nao_imitation_env.cli")):
+    def __init__(
+        self,
+        *args: str,
+        launcher: tuple[str, ...] = ("-m", "nao_imitation_env.cli"),
+        preexec_fn=None,
+    ):
         env = dict(os.environ, QI_LOG_LEVEL="silent", PYTHONUNBUFFERED="1")
         env["PYTHONPATH"] = os.pathsep.join(
             p for p in (str(PROJECT_ROOT), env.get("PYTHONPATH", "")) if p
@@ -48,6 +54,7 @@ class Command:
             stderr=subprocess.PIPE,
             env=env,
             text=True,
+            preexec_fn=preexec_fn,
         )
         self.lines: list[tuple[float, str]] = []
         self._out: list[str] = []
@@ -359,14 +366,12 @@ def test_a_recording_that_cannot_be_written_stops_and_the_robot_goes_on(robot, t
     """A full disk in the middle of a session: the recording stops with a warning, keeps what it
     flushed before, and the session runs to its end as without a recording."""
     record = tmp_path / "full"
-    (record / "robot.chunks").mkdir(parents=True)
-    # The third chunk (the first holds the first tick, the second the second after it) is
-    # written through /dev/full: "No space left on device".
-    (record / "robot.chunks" / ".000002.npz.tmp").symlink_to("/dev/full")
     seconds = 4.0
     deploy = Command(
         "deploy", "--robot", robot.url, "--source", str(PROJECT_ROOT / "mocap/demo/kick.mvnx"),
         "--seconds", f"{seconds}", "--json", "--record", str(record),
+        # About a second of poses fits in human.mvnx, not two (:func:`file_size_limit`).
+        preexec_fn=file_size_limit(150_000),
     )  # fmt: skip
     code, out = deploy.finish()
     assert code == 0, deploy.stderr()
@@ -374,19 +379,17 @@ def test_a_recording_that_cannot_be_written_stops_and_the_robot_goes_on(robot, t
     assert result["stop_reason"] == "duration" and not result["fell"]
     assert result["limit_violations"] == 0 and result["ticks"] > 0.9 * seconds / PERIOD_S
     (warning,) = result["warnings"]
-    path = record / "robot.chunks" / "000002.npz"
-    assert warning == f"recording stopped: {path}: No space left on device"
+    assert warning == f"recording stopped: {record / 'human.mvnx'}: File too large"
     assert sum(warning in line for _, line in deploy.lines) == 1  # said once, on a status line
     session = json.loads((record / "session.json").read_text())
-    assert session["status"] == "failed" and "No space left on device" in session["error"]
+    assert session["status"] == "failed" and session["error"] == warning.split(": ", 1)[1]
     assert session["record"]["ticks"] == result["ticks"]
-    # What was flushed before the failure stays readable: the first second of it.
+    # What was flushed before the failure stays readable and whole.
     log = read_robot_log(record)
-    assert 0.5 / PERIOD_S < len(log["time_s"]) < 2.5 / PERIOD_S
-    assert np.all(np.diff(log["time_s"]) > 0)
+    assert 0 < len(log["time_s"]) < result["ticks"] and np.all(np.diff(log["time_s"]) > 0)
     assert_rate_limits_hold(log["q_cmd_rad"])
-    assert not list((record / "robot.chunks").glob(".*.tmp"))
-    assert read_mvnx(record / "human.mvnx").num_frames > 0
+    assert read_mvnx(record / "human.mvnx").num_frames > 0  # a complete take of what it kept
+    assert not list(record.rglob(".*.tmp"))
 
 
 def test_a_recording_folder_that_cannot_be_made_is_refused_before_connecting(tmp_path):

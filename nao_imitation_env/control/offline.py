@@ -19,6 +19,7 @@ import numpy as np
 from nao_imitation_env.control.controller import Controller, ControllerConfig
 from nao_imitation_env.control.kinematic import KinematicRobot
 from nao_imitation_env.control.safety import command_within_limits
+from nao_imitation_env.files import write_npz_atomically
 from nao_imitation_env.human.source import TakeSource, holding_start_pose
 from nao_imitation_env.human.take import Take
 from nao_imitation_env.retarget import Retargeter
@@ -101,13 +102,13 @@ class OfflineResult:
         }
 
     def save_npz(self, path) -> None:
-        """Write the arrays to ``path`` (numpy .npz; see ``nao-imitate retarget``)."""
+        """Write the arrays to ``path`` (numpy .npz, whole or not at all; see ``nao-imitate
+        retarget``)."""
         n = max((len(v) for v in self.polygon_vertices), default=0)
         poly = np.full((len(self.time), n, 2), np.nan)
         for i, v in enumerate(self.polygon_vertices):
             poly[i, : len(v)] = v
-        np.savez_compressed(
-            path,
+        arrays = dict(
             time=self.time,
             qpos=self.qpos,
             joint_names=np.array(nao.JOINT_NAMES),
@@ -126,6 +127,7 @@ class OfflineResult:
             base_height_target=self.base_height_target,
             step_ms=self.step_ms,
         )
+        write_npz_atomically(path, arrays, compressed=True)
 
 
 def retarget_offline(

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from nao_imitation_env.files import write_npz_atomically, write_text_atomically
 from nao_imitation_env.policy.errors import PolicyError
 from nao_imitation_env.policy.normalization import ObsNormalization
 from nao_imitation_env.policy.observation import OBS_SIZE, OBSERVATION_LAYOUT
@@ -159,10 +160,9 @@ class MlpPolicy:
         for k, (w, b) in enumerate(self.layers):
             arrays[f"w{k}"], arrays[f"b{k}"] = w, b
         npz = folder / POLICY_NPZ
-        with open(npz, "wb") as f:
-            np.savez(f, **arrays)
+        write_npz_atomically(npz, arrays)
         card = self.card() | (extra_card or {})
-        (folder / POLICY_JSON).write_text(json.dumps(card, indent=2) + "\n")
+        write_text_atomically(folder / POLICY_JSON, json.dumps(card, indent=2) + "\n")
         return npz
 
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from nao_imitation_env.files import write_npz_atomically
 from nao_imitation_env.policy.errors import PolicyError
 from nao_imitation_env.policy.observation import OBS_SIZE
 
@@ -77,7 +78,9 @@ class ObsNormalization:
     def save(self, folder: str | os.PathLike) -> Path:
         """Write ``folder/obs_normalization.npz``; returns its path."""
         path = Path(folder) / OBS_NORMALIZATION_NPZ
-        np.savez(path, mean=self.mean, std=self.std, clip=np.array(self.clip))
+        write_npz_atomically(
+            path, {"mean": self.mean, "std": self.std, "clip": np.array(self.clip)}
+        )
         return path
 
     @property

@@ -29,7 +29,6 @@ what was flushed before it, and nothing more is kept in memory.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import threading
@@ -40,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from nao_imitation_env.errors import NaoImitationError
-from nao_imitation_env.files import write_text_atomically
+from nao_imitation_env.files import write_npz_atomically, write_text_atomically
 from nao_imitation_env.human.mvnx_writer import MvnxAppender
 from nao_imitation_env.human.take import TakeMetadata
 
@@ -96,18 +95,6 @@ def _row(record) -> dict[str, Any]:
     for name, value in record.stages_s.items():
         row[f"stage_{name}_s"] = value
     return row
-
-
-def _save_npz_atomically(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        with open(tmp, "wb") as handle:
-            np.savez(handle, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
 
 
 def _reason(exc: OSError) -> str:
@@ -239,7 +226,7 @@ class SessionRecorder:
         try:
             if self._rows:
                 arrays = {k: np.array([r[k] for r in self._rows]) for k in self._rows[0]}
-                _save_npz_atomically(target, arrays)
+                write_npz_atomically(target, arrays)
                 self._rows = []
                 self._chunk_index += 1
             target = self._mvnx.path
@@ -268,7 +255,7 @@ class SessionRecorder:
             try:
                 self._mvnx.close()
                 target = self.directory / "robot.npz"
-                _save_npz_atomically(target, read_robot_log(self.directory))
+                write_npz_atomically(target, read_robot_log(self.directory))
                 target = self._chunks
                 for chunk in self._chunks.glob("*.npz"):
                     chunk.unlink()
