@@ -8,6 +8,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -178,3 +179,22 @@ def test_without_ray_the_backend_says_how_to_install_it(real_takes_dir, tmp_path
     ]
     result = evaluate(take, "--ray-address", "auto", "--out", tmp_path)
     assert result.returncode == 1 and "--ray-address needs --backend ray" in result.stderr
+
+
+def test_a_cluster_address_where_nothing_answers_is_an_error_at_once(tmp_path):
+    """Not Ray's minutes of retries: one line naming the address, before any episode."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        address = f"127.0.0.1:{s.getsockname()[1]}"  # closed before evaluate connects
+    for given in (address, f"ray://{address}"):
+        started = time.monotonic()
+        result = evaluate(
+            DEMO / "kick.mvnx", "--backend", "ray", "--ray-address", given, "--no-plots",
+            "--out", tmp_path / "out",
+        )  # fmt: skip
+        assert result.returncode == 1 and time.monotonic() - started < 60
+        assert result.stderr.strip().splitlines()[-1] == (
+            f"nao-imitate evaluate: error: --ray-address {given}: no Ray cluster answers at "
+            f"{address} (Connection refused)"
+        )
+        assert journal_lines(tmp_path / "out") == []

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import socket
 import threading
 from collections.abc import Iterator, Sequence
 
@@ -25,6 +26,23 @@ INSTALL_HINT = "--backend ray needs Ray: pip install -e '.[cluster]' (or pip ins
 
 class RayBackendError(NaoImitationError):
     """Ray is not installed, or the Ray cluster cannot be reached."""
+
+
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Raise :class:`RayBackendError` unless a TCP connection to a ``HOST:PORT`` (or
+    ``ray://HOST:PORT``) cluster address opens within ``timeout_s``: at a wrong address
+    ``ray.init`` retries for minutes. Other addresses (``auto``) are left to Ray."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return
+    host = host.strip("[]")  # an IPv6 literal
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except (OSError, OverflowError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc)
+        raise RayBackendError(
+            f"--ray-address {address}: no Ray cluster answers at {host}:{port} ({reason})"
+        ) from None
 
 
 def _episode_task(job: EpisodeJob, take, policy_data: bytes | None):
@@ -61,6 +79,8 @@ class RayBackend:
 
         if ray.is_initialized():
             return False
+        if self.address is not None:
+            _check_reachable(self.address)
         # ray.init makes SIGTERM exit at once; the sweep keeps its own handling (it reports).
         sigterm = signal.getsignal(signal.SIGTERM)
         try:
