@@ -5,10 +5,12 @@ Resized copies: every length scaled, every angle kept. Repeated takes: one longe
 from __future__ import annotations
 
 import importlib.util
+import subprocess
+import sys
 
 import numpy as np
 import pytest
-from conftest import PROJECT_ROOT
+from conftest import PROJECT_ROOT, file_size_limit
 
 from nao_imitation_env.human.mvnx import read_mvnx
 from nao_imitation_env.human.transforms import excerpt, mirrored, repeated, resized
@@ -34,6 +36,27 @@ def test_mirror_script_writes_the_mirrored_take(tmp_path):
     np.testing.assert_array_equal(twice.positions, take.positions)
     np.testing.assert_array_equal(twice.orientations, take.orientations)
     assert script.main([str(tmp_path / "absent.mvnx"), "--out", str(tmp_path)]) == 1
+
+
+def test_mirror_script_names_the_copy_it_cannot_write_and_keeps_the_others(tmp_path):
+    # A file-size limit makes the second, larger copy's write fail as on a full disk.
+    small, large = PROJECT_ROOT / "mocap" / "demo" / "knee_raise_fast.mvnx", KICK
+    done = subprocess.run(
+        [sys.executable, "train/mirror_takes.py", str(small), str(large), "--out", str(tmp_path)],
+        cwd=PROJECT_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=file_size_limit(400_000),
+    )
+    assert done.returncode == 1
+    failed = tmp_path / "kick_mirrored.mvnx"
+    assert done.stderr.strip().splitlines() == [
+        f"mirror_takes: cannot write {failed}: File too large"
+    ]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["knee_raise_fast_mirrored.mvnx"]
+    copy = read_mvnx(tmp_path / "knee_raise_fast_mirrored.mvnx")
+    assert copy.num_frames == read_mvnx(small).num_frames
 
 
 def test_an_excerpt_is_the_take_from_its_start_on_as_recorded():

@@ -30,12 +30,16 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         paths = resolve_takes(args.takes)
-        args.out.mkdir(parents=True, exist_ok=True)
         for path in paths:
+            copy = mirrored(read_mvnx(path))
             out = args.out / f"{path.stem}_mirrored.mvnx"
-            write_mvnx(mirrored(read_mvnx(path)), out)
+            try:
+                write_mvnx(copy, out)
+            except OSError as exc:
+                # A failed write leaves no partial copy (write_mvnx is atomic); earlier copies stay.
+                raise NaoImitationError(f"cannot write {out}: {exc.strerror or exc}") from exc
             print(out)
-    except (NaoImitationError, OSError) as exc:
+    except NaoImitationError as exc:
         print(f"mirror_takes: {exc}", file=sys.stderr)
         return 1
     return 0
