@@ -20,6 +20,7 @@ from conftest import PROJECT_ROOT, file_size_limit
 from nao_imitation_env.evaluation.job import EpisodeJob, episode_key, error_row
 from nao_imitation_env.evaluation.journal import JOURNAL, Journal, read_journal
 from nao_imitation_env.evaluation.report import ReportError, check_episode, load_report
+from nao_imitation_env.evaluation.sweep import _Interrupts
 from nao_imitation_env.evaluation.takes import resolve_takes
 
 DEMO = PROJECT_ROOT / "mocap" / "demo"
@@ -413,6 +414,29 @@ def test_ctrl_c_keeps_what_finished_and_lists_the_rest(tmp_path, signum, status)
     assert len(journal_lines(out)) == 8
     report = load_report(out / "report.json")
     assert len(report["episodes"]) == 8 and report["not_run"] == []
+
+
+def test_a_journal_error_during_ctrl_c_is_the_error_not_an_interrupt():
+    # Ctrl-C while a row is being journalled is deferred to the row's end; if the row could not
+    # be written (a full disk), that error is what the sweep reports, and the signal is recorded.
+    with _Interrupts() as interrupts:
+        try:
+            with interrupts.atomic():
+                os.kill(os.getpid(), signal.SIGINT)
+                raise ReportError("cannot write episodes.jsonl")
+        except KeyboardInterrupt:
+            pytest.fail("the deferred Ctrl-C replaced the journal's error")
+        except ReportError as exc:
+            assert "cannot write" in str(exc)
+        else:
+            pytest.fail("the journal's error was lost")
+        assert interrupts.signum == signal.SIGINT
+        with interrupts.atomic():  # nothing deferred is left over
+            pass
+        with pytest.raises(KeyboardInterrupt):
+            with interrupts.atomic():
+                os.kill(os.getpid(), signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_a_killed_worker_keeps_what_finished(tmp_path):

@@ -62,7 +62,8 @@ class SweepOutcome:
 class _Interrupts:
     """While active, SIGINT and SIGTERM raise KeyboardInterrupt, except inside :meth:`atomic`,
     which defers them to its end (so a row is in both the journal and the outcome, or in
-    neither). A SIGINT that was ignored (a background job) stays ignored. Main thread only."""
+    neither); an error raised inside it wins over a deferred signal. A SIGINT that was ignored
+    (a background job) stays ignored. Main thread only."""
 
     def __init__(self) -> None:
         self.signum: int | None = None
@@ -95,9 +96,10 @@ class _Interrupts:
             yield
         finally:
             self._atomic = False
-            if self._pending:
-                self._pending = False
-                raise KeyboardInterrupt
+            pending, self._pending = self._pending, False
+        # Reached only if the block succeeded: its own error says more than a deferred signal.
+        if pending:
+            raise KeyboardInterrupt
 
 
 def run_sweep(
