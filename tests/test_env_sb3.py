@@ -4,6 +4,7 @@ drives evaluation (``run_episode(..., policy=PATH)``) exactly as it acted in the
 from __future__ import annotations
 
 import warnings
+import zipfile
 
 import gymnasium as gym
 import numpy as np
@@ -90,6 +91,10 @@ def test_ppo_trains_saves_reloads_and_drives_evaluation(tmp_path):
 def test_a_file_that_is_not_a_policy_is_a_clear_error(tmp_path):
     bad = tmp_path / "notes.zip"
     bad.write_bytes(b"not a zip")
+    with pytest.raises(PolicyError, match="notes.zip: not a policy .*: not a zip archive"):
+        load_policy(bad)
+    with zipfile.ZipFile(bad, "w") as archive:
+        archive.writestr("notes.txt", "a zip, but not of a model")
     with pytest.raises(PolicyError, match="notes.zip: not a Stable-Baselines3 policy"):
         load_policy(bad)
     with pytest.raises(PolicyError, match="no such policy file"):

@@ -68,6 +68,11 @@ def load_sb3(path: str | os.PathLike, data: bytes | None = None) -> Any:
     path = Path(path)
     if data is None and not path.is_file():
         raise PolicyError(f"{path}: no such policy file")
+    if not zipfile.is_zipfile(path if data is None else io.BytesIO(data)):
+        raise PolicyError(
+            f"{path}: not a policy (a policy.npz, a folder with one, or a Stable-Baselines3 "
+            ".zip): not a zip archive"
+        )
     try:
         import stable_baselines3 as sb3
     except ImportError as exc:
