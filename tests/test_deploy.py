@@ -296,6 +296,16 @@ def test_nothing_listening_is_a_clear_error_within_five_seconds():
     assert url in error and "Traceback" not in deploy.stderr()
 
 
+def test_a_malformed_robot_address_is_one_line_before_anything_listens():
+    deploy = Command("deploy", "--robot", "http://nao.local:9559", "--source", "udp://127.0.0.1:0")
+    code, out = deploy.finish()
+    assert code == 1 and out == ""
+    assert deploy.stderr().splitlines() == [
+        "nao-imitate deploy: error: robot address 'http://nao.local:9559': expected "
+        "tcp://HOST:PORT, e.g. tcp://192.168.1.12:9559"
+    ]
+
+
 def test_dry_run_says_so_on_every_status_line_sends_nothing_and_sigterm_stops_it(
     standin, take_path
 ):

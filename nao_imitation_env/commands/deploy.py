@@ -61,8 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from nao_imitation_env.errors import NaoImitationError
     from nao_imitation_env.realtime.session import build_and_run, exit_status
-    from nao_imitation_env.transport.naoqi import NaoqiTransport
+    from nao_imitation_env.transport.naoqi import NaoqiTransport, check_robot_url
 
+    check_robot_url(args.robot)  # before the listener opens its port
     if not (math.isfinite(args.stream_timeout) and args.stream_timeout > 0.0):
         raise NaoImitationError(f"--stream-timeout {args.stream_timeout}: must be positive")
     is_take = args.source.lower().endswith(".mvnx")

@@ -99,6 +99,16 @@ def quat_from_angles(roll: float, pitch: float, yaw: float) -> np.ndarray:
     )
 
 
+def check_robot_url(url: str) -> str:
+    """``url`` if it has the form of a NAOqi address (``tcp://HOST:PORT`` or ``tcps://``), else
+    :class:`RobotConnectionError`; nothing is resolved or connected."""
+    if not (isinstance(url, str) and url.startswith(("tcp://", "tcps://")) and ":" in url[6:]):
+        raise RobotConnectionError(
+            f"robot address {url!r}: expected tcp://HOST:PORT, e.g. tcp://192.168.1.12:9559"
+        )
+    return url
+
+
 class NaoqiTransport:
     """NAO over NAOqi at a fixed control rate (see the module docstring).
 
@@ -121,11 +131,7 @@ class NaoqiTransport:
     ) -> None:
         if not (math.isfinite(control_rate_hz) and control_rate_hz > 0.0):
             raise ValueError(f"control_rate_hz must be > 0, got {control_rate_hz}")
-        if not (isinstance(url, str) and url.startswith(("tcp://", "tcps://")) and ":" in url[6:]):
-            raise RobotConnectionError(
-                f"robot address {url!r}: expected tcp://HOST:PORT, e.g. tcp://192.168.1.12:9559"
-            )
-        self.url = url
+        self.url = check_robot_url(url)
         self.control_period_s = 1.0 / control_rate_hz
         self.dry_run = bool(dry_run)
         self.connect_timeout_s = float(connect_timeout_s)
